@@ -6,9 +6,10 @@ One decision = 10 CEM iterations x 20 candidates x horizon 10 through the dynami
 features of every predicted transition and the reward model on them (planner.py). Measured for the task's
 oracle reward and for a 20-leaf reward tree (built from flat arrays: random splits on the 30 features at
 quantiles of real features, so its depth and lookups are like a fitted tree's). The planning path is timed
-end to end; a second, instrumented pass times the dynamics, features and reward-model calls separately to
-give their shares. Wall time and process CPU time are both reported: on a busy machine the first
-includes waiting for a core, the second is close to what an idle core would take (one torch thread).
+end to end; a second, instrumented pass times the dynamics (`DynamicsEnsemble.rollout`), features
+(`trajectory_features`) and reward-model calls separately to give their shares. Wall time and process CPU
+time are both reported: on a busy machine the first includes waiting for a core, the second is close to
+what an idle core would take (one torch thread).
 The 1-minute load average before and after is printed with them. Uses the task's pretrained ensemble when present, else an untrained one of the same
 architecture (same cost). Last line: one JSON object with the figures.
 """
@@ -30,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from jetx.trainer.agents import PetsAgent  # noqa: E402
 from jetx.trainer.dynamics import DynamicsEnsemble, default_weights_path, load_dynamics  # noqa: E402
-from jetx.trainer.features import FEATURE_NAMES, features  # noqa: E402
+from jetx.trainer.features import FEATURE_NAMES, features, trajectory_features  # noqa: E402
 from jetx.trainer.planner import PlannerConfig  # noqa: E402
 from jetx.trainer.reward_models import OracleReward  # noqa: E402
 from jetx.trainer.reward_tree import RewardTree  # noqa: E402
@@ -85,11 +86,12 @@ class Timed:
 
 
 class TimedDynamics:
-    """The ensemble with its step calls timed."""
+    """The ensemble with its rollout and step calls timed."""
 
     def __init__(self, dyn: DynamicsEnsemble):
         self.dyn = dyn
         self.n_members = dyn.n_members
+        self.rollout = Timed(dyn.rollout)
         self.step = Timed(dyn.step)
         self.step_all = Timed(dyn.step_all)
 
@@ -98,7 +100,7 @@ class TimedDynamics:
 
     @property
     def seconds(self) -> float:
-        return self.step.seconds + self.step_all.seconds
+        return self.rollout.seconds + self.step.seconds + self.step_all.seconds
 
 
 def bench(dyn: DynamicsEnsemble, reward_model, states: np.ndarray, decisions: int, cfg: PlannerConfig) -> dict:
@@ -115,11 +117,10 @@ def bench(dyn: DynamicsEnsemble, reward_model, states: np.ndarray, decisions: in
     total, cpu = time.perf_counter() - t0, time.process_time() - c0
     # instrumented pass: time each stage of the objective
     tdyn = TimedDynamics(dyn)
-    tfeat = Timed(features)
+    tfeat = Timed(trajectory_features)
     tpred = Timed(reward_model.predict)
     agent2 = PetsAgent(tdyn, reward_model, np.random.default_rng(0), cfg, threads=threads)  # type: ignore[arg-type]
-    agent2._reward = lambda s, s1: tpred(tfeat(s, s1))  # type: ignore[method-assign]
-    agent2.objective.reward_fn = agent2._reward
+    agent2.objective.trajectory_reward_fn = lambda traj: tpred(tfeat(traj, 0))  # the agent's path, timed
     n2 = max(20, decisions // 2)
     t1 = time.perf_counter()
     for i in range(n2):

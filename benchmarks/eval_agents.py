@@ -1,7 +1,7 @@
 """Quality of the PETS oracle agent against the random agent: median oracle return over seeded episodes.
 
 Usage: python benchmarks/eval_agents.py [--tasks follow chase land] [--episodes 50] [--threads 1]
-                                        [--policies oracle random] [--propagation ts1]
+                                        [--policies oracle random] [--propagation ts1] [--weights PATTERN]
                                         [--save-trajectories DIR]
 
 Episode k of a task starts from the initial conditions of seed k (the same for every agent); each agent
@@ -32,6 +32,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from jetx.trainer.dynamics import load_dynamics  # noqa: E402
 from jetx.trainer.agents import make_policy  # noqa: E402
 from jetx.trainer.features import FEATURE_INDEX  # noqa: E402
 from jetx.trainer.planner import PlannerConfig  # noqa: E402
@@ -64,16 +65,18 @@ def task_checks(task: str, trajs: list) -> dict:
     return out
 
 
-def evaluate(task: str, policy_name: str, episodes: int, cfg: PlannerConfig, save_dir: Path | None = None) -> dict:
+def evaluate(task: str, policy_name: str, episodes: int, cfg: PlannerConfig, save_dir: Path | None = None,
+             weights: str | None = None) -> dict:
     """Fly `episodes` seeded episodes of `task` with the policy; returns the statistics.
 
     With `save_dir`, the flown states and actions go to SAVE_DIR/<task>_<policy>.npz (a
     `jetx.trainer.pretrain.Transitions` file, e.g. for benchmarks/dynamics_errors.py).
     """
+    dynamics = None if weights is None or policy_name == "random" else load_dynamics(task, weights.format(task=task))
     trajs, t0 = [], time.perf_counter()
     fallbacks = 0
     for k in range(episodes):
-        policy = make_policy(policy_name, task, policy_rng(k), config=cfg)
+        policy = make_policy(policy_name, task, policy_rng(k), config=cfg, dynamics=dynamics)
         trajs.append(fly_episode(task, policy, seed=k))
         fallbacks += getattr(policy, "n_fallbacks", 0)
     secs = time.perf_counter() - t0
@@ -108,6 +111,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--propagation", default="ts1", choices=("ts1", "all"))
     ap.add_argument("--save-trajectories", type=Path, default=None, help="folder for <task>_<policy>.npz")
+    ap.add_argument("--weights", default=None, help="dynamics weights file, '{task}' replaced (default: shipped)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     cfg = PlannerConfig(propagation=args.propagation)
@@ -115,7 +119,7 @@ def main() -> None:
     for task in args.tasks:
         results[task] = {}
         for pol in args.policies:
-            r = evaluate(task, pol, args.episodes, cfg, args.save_trajectories)
+            r = evaluate(task, pol, args.episodes, cfg, args.save_trajectories, args.weights)
             results[task][pol] = r
             extra = ", ".join(f"{k} {v:.3g}" for k, v in r.items() if k not in
                               ("median_return", "mean_return", "q25_return", "q75_return", "end_reasons", "seconds",

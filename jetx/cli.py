@@ -133,12 +133,15 @@ def pretrain_cmd(
     ),
     threads: int = typer.Option(1, "--threads", help="Torch threads (1 is fastest on a busy 2-core machine)."),
     init: Optional[Path] = typer.Option(None, "--init", help="Continue training from this weights file."),
+    activation: str = typer.Option(
+        "relu", "--activation", help="Hidden nonlinearity: relu (authors' code, shipped files), leaky_relu or silu."
+    ),
 ) -> None:
     """Pretrain the PETS dynamics ensemble of a task on uniform-random transitions."""
     from jetx.trainer.pretrain import pretrain_command
 
     typer.echo(pretrain_command(task, transitions, steps, batch, out, data, deterministic, patience, seed,
-                                max_minutes, threads, init))
+                                max_minutes, threads, init, activation))
 
 
 # --- online learning: train / eval / runs (issue 5) -------------------------------------------------

@@ -479,3 +479,46 @@ def test_single_transition_fast_path_is_only_for_float64_numpy(pairs, monkeypatc
     assert isinstance(features(s0[0], torch.from_numpy(s1[0])), torch.Tensor)
     assert features(s0[:2], s1[:2]).shape == (2, 30)
     assert features(s0[0], s1[:3]).shape == (3, 30)  # broadcast fan-out stays on the array code
+
+
+# ------------------------------------------------------------------------------------------------
+# Features along a trajectory (the planner's path)
+
+
+def test_trajectory_features_equal_the_pairwise_features(pairs):
+    from jetx.trainer.features import trajectory_features
+
+    s0, _ = pairs
+    traj = s0[:231].reshape(11, 21, 37)  # 11 time steps of 21 sequences
+    ref = features(traj[:-1], traj[1:])
+    np.testing.assert_allclose(trajectory_features(traj, 0), ref, rtol=0, atol=1e-12)
+    t64 = torch.from_numpy(traj)
+    out64 = trajectory_features(t64, 0)
+    assert isinstance(out64, torch.Tensor) and out64.shape == (10, 21, 30) and out64.dtype == torch.float64
+    np.testing.assert_allclose(out64.numpy(), ref, rtol=1e-12, atol=1e-12)
+    t32 = t64.float()
+    out32 = trajectory_features(t32, 0)
+    assert out32.dtype == torch.float32
+    torch.testing.assert_close(out32, features(t32[:-1], t32[1:]), rtol=1e-6, atol=1e-5)
+    np.testing.assert_allclose(out32.numpy(), ref, rtol=1e-4, atol=2e-3)
+    # time on another axis: the same features, with that axis one shorter
+    moved = trajectory_features(t64.transpose(0, 1), -2)
+    assert moved.shape == (21, 10, 30)
+    np.testing.assert_allclose(moved.transpose(0, 1).numpy(), ref, rtol=1e-12, atol=1e-12)
+    with pytest.raises(JetxError):
+        trajectory_features(t64, -1)
+    with pytest.raises(JetxError):
+        trajectory_features(t64[:1], 0)
+
+
+def test_trajectory_features_of_degenerate_states_match_numpy():
+    # zero, huge, tiny, vertical and parallel axes: the torch path keeps the numpy code's arithmetic
+    # (no fused multiply-adds), so even ill-conditioned angles agree
+    from jetx.trainer.features import trajectory_features
+
+    deg = np.stack(degenerate_states(np.random.default_rng(5)))
+    traj = np.stack([deg, deg[::-1], np.roll(deg, 3, axis=0)])  # [3 time steps, n, 37]
+    ref = trajectory_features(traj, 0)
+    got = trajectory_features(torch.from_numpy(traj), 0).numpy()
+    assert np.array_equal(np.isfinite(got), np.isfinite(ref))
+    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12)

@@ -28,6 +28,16 @@ from jetx.trainer.state import EJ_FWD, EJ_UP, RJ_FWD, RJ_UP, STATE_DIM
 TINY = DynamicsConfig(n_members=3, hidden=16, n_hidden_layers=2)
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _one_torch_thread():
+    """One torch thread, as the agent and `jetx pretrain` use: two OpenMP threads on a busy 2-core machine
+    make these tiny trainings 10x slower. Restored afterwards for the other test modules."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 def _plausible_states(rng: np.random.Generator, n: int) -> np.ndarray:
     """Random states with unit attitude axes, positions in km and thrust in tens of kN."""
     s = rng.normal(size=(n, STATE_DIM)) * 50.0
@@ -108,6 +118,97 @@ def test_folded_inference_matches_training_forward(trained_tiny):
     axes = got.index_select(-1, model.unit_index).view(e, 8, 4, 3)
     torch.testing.assert_close(torch.linalg.vector_norm(axes, dim=-1), torch.ones(e, 8, 4))
     assert logvar is not None and logvar.min() >= TINY.min_logvar and logvar.max() <= TINY.max_logvar
+
+
+def _stepped(model, s0, actions, member, generator=None):
+    """The reference rollout: `step` / `step_all` once per horizon step, stacked time-major."""
+    n, horizon = actions.shape[:2]
+    if member is None:
+        e = model.n_members
+        s, acts = s0.expand(e, n, STATE_DIM), actions.unsqueeze(0).expand(e, *actions.shape)
+        out = [s]
+        for h in range(horizon):
+            out.append(s := model.step_all(s, acts[:, :, h], generator))
+    else:
+        s = s0.expand(n, STATE_DIM)
+        out = [s]
+        for h in range(horizon):
+            out.append(s := model.step(s, actions[:, h], member, generator))
+    return torch.stack(out, 0)
+
+
+def _variant(model, activation="relu", bounded=True):
+    """A copy of ``model`` with another activation and/or without state bounds (as pre-clamp files)."""
+    from dataclasses import replace
+
+    other = DynamicsEnsemble(replace(model.config, activation=activation))
+    other.load_state_dict(model.state_dict())
+    if not bounded:
+        other.state_low.fill_(float("-inf"))
+        other.state_high.fill_(float("inf"))
+    return other.eval()
+
+
+@pytest.mark.parametrize("member", [0, 2, None])
+@pytest.mark.parametrize("activation, bounded", [("relu", True), ("relu", False), ("silu", True)])
+def test_rollout_matches_stepping(trained_tiny, member, activation, bounded):
+    # the optimised horizon loop (first layer's action part up front, one buffer, fused ReLU) predicts
+    # the same states as the per-step formula, up to float rounding
+    model = _variant(trained_tiny[0], activation, bounded)
+    val = trained_tiny[2]
+    g = torch.Generator().manual_seed(1)
+    s0 = torch.as_tensor(val.states[3])
+    actions = torch.rand(20, 10, 4, generator=g) * 2 - 1
+    with torch.inference_mode():
+        got = model.rollout(s0, actions, member)
+        ref = _stepped(model, s0, actions, member)
+    lead = (20,) if member is not None else (model.n_members, 20)
+    assert got.shape == (11, *lead, STATE_DIM) and got.dtype == torch.float32
+    assert torch.equal(got[0], s0.expand(*lead, STATE_DIM))
+    scale = ref.abs().amax(dim=tuple(range(ref.dim() - 1)))  # per state value, as the values' units differ
+    assert ((got - ref).abs() <= 1e-5 * (scale + 1.0)).all()
+
+
+def test_rollout_without_the_fused_relu_op(trained_tiny, monkeypatch):
+    # torch builds without torch._addmm_activation take addmm then relu_: the same states
+    import jetx.trainer.dynamics as dynamics_module
+
+    model, _, val, _ = trained_tiny
+    s0 = torch.as_tensor(val.states[2])
+    actions = torch.rand(20, 10, 4, generator=torch.Generator().manual_seed(6)) * 2 - 1
+    with torch.inference_mode():
+        fused = model.rollout(s0, actions, 1)
+        monkeypatch.setattr(dynamics_module, "_ADDMM_RELU", None)
+        plain = model.rollout(s0, actions, 1)
+    torch.testing.assert_close(plain, fused)
+
+
+def test_rollout_reads_the_state_bounds_live(trained_tiny):
+    # bounds set after a first (unbounded) rollout apply to the next one, as they do in `step`
+    model = _variant(trained_tiny[0], bounded=False)
+    s0 = torch.as_tensor(trained_tiny[2].states[0])
+    actions = torch.ones(4, 6, 4)
+    with torch.inference_mode():
+        model.rollout(s0, actions, 0)
+    model.set_state_bounds(torch.as_tensor(trained_tiny[1].states[:10]), margin=0.0)
+    with torch.inference_mode():
+        got, ref = model.rollout(s0, actions, 0), _stepped(model, s0, actions, 0)
+    keep = [i for i in range(STATE_DIM) if i not in model.unit_index.tolist()]
+    assert (got[1:, :, keep] <= model.state_high[keep]).all() and (got[1:, :, keep] >= model.state_low[keep]).all()
+    torch.testing.assert_close(got, ref, rtol=1e-5, atol=1e-3)
+
+
+@pytest.mark.parametrize("member", [1, None])
+def test_sampled_rollout_draws_the_noise_of_stepping(trained_tiny, member):
+    model, _, val, _ = trained_tiny
+    s0 = torch.as_tensor(val.states[0])
+    actions = torch.rand(6, 5, 4, generator=torch.Generator().manual_seed(2)) * 2 - 1
+    with torch.inference_mode():
+        got = model.rollout(s0, actions, member, torch.Generator().manual_seed(3))
+        ref = _stepped(model, s0, actions, member, torch.Generator().manual_seed(3))
+        mean = model.rollout(s0, actions, member)
+    assert torch.equal(got, ref)
+    assert not torch.allclose(got[1:], mean[1:])  # it did sample
 
 
 def test_deterministic_members_train_with_mse():
@@ -264,6 +365,70 @@ def test_nan_candidates_are_never_elites(beta):
     assert not info.fallback and info.n_nonfinite > 0
     assert action[0] <= -0.7  # a first pitch above -0.7 diverges: never chosen
     assert math.isfinite(info.best_return) and torch.isfinite(info.plan).all()
+
+
+def test_diverging_ensemble_falls_back_through_the_rollout_path(trained_tiny):
+    # NaN weights in every member: the real ensemble's rollout (not a stand-in with step only) is all
+    # NaN, no candidate is finite, and the warm-start action is executed
+    model = _variant(trained_tiny[0])
+    with torch.no_grad():
+        model.biases[-1].fill_(float("nan"))
+    model.eval()
+    for propagation in ("ts1", "all"):
+        cfg = PlannerConfig(propagation=propagation, iterations=3)
+        g = torch.Generator().manual_seed(0)
+        planner = CEMPlanner(cfg, generator=g)
+        obj = ModelObjective(model, _zero_reward, cfg, g)
+        obj.set_state(torch.as_tensor(trained_tiny[2].states[0]))
+        action, info = planner.plan(obj)
+        assert info.fallback and info.n_nonfinite == cfg.iterations * cfg.candidates
+        assert torch.equal(action, torch.zeros(4))
+
+
+@pytest.mark.parametrize("propagation", ["ts1", "all"])
+def test_trajectory_reward_path_gives_the_pairwise_returns(trained_tiny, propagation):
+    # the agent scores time-major trajectories with trajectory_features; the pairwise reward_fn (the
+    # public objective without it) must give the same returns
+    from jetx.trainer.agents import PetsAgent
+    from jetx.trainer.reward_models import OracleReward
+
+    model, _, val, _ = trained_tiny
+    cfg = PlannerConfig(propagation=propagation, discount=0.9)
+    agent = PetsAgent(model, OracleReward("chase"), np.random.default_rng(0), cfg)
+    plain = ModelObjective(model, agent._reward, cfg, torch.Generator().manual_seed(5))
+    agent.objective.generator = torch.Generator().manual_seed(5)
+    seqs = torch.rand(20, 10, 4, generator=torch.Generator().manual_seed(4)) * 2 - 1
+    for obj in (agent.objective, plain):
+        obj.set_state(torch.as_tensor(val.states[1]))
+    with torch.inference_mode():
+        fast, ref = agent.objective(seqs, 0), plain(seqs, 0)
+    assert fast.shape == (20,) and torch.isfinite(ref).all()
+    torch.testing.assert_close(fast, ref, rtol=1e-5, atol=1e-4)
+
+
+def test_planner_statistics_match_the_definitions():
+    # mean_returns, best_return and the elite update, checked against a direct computation
+    cfg = PlannerConfig(iterations=1)
+    planner = CEMPlanner(cfg, generator=torch.Generator().manual_seed(0))
+    seen = {}
+
+    def objective(seqs, it):
+        ret = -(seqs ** 2).sum((1, 2))
+        ret[3] = float("nan")
+        ret[7] = float("inf")  # non-finite returns of both signs: never elites
+        seen["seqs"], seen["ret"] = seqs.clone(), ret.clone()
+        return ret
+
+    action, info = planner.plan(objective)
+    ret, seqs = seen["ret"], seen["seqs"]
+    finite = torch.isfinite(ret)
+    assert info.n_nonfinite == 2 and info.mean_returns[0] == pytest.approx(float(ret[finite].mean()), rel=1e-6)
+    top, idx = torch.topk(torch.where(finite, ret, float("-inf")), cfg.elites)
+    assert info.best_return == pytest.approx(float(top[0])) and torch.equal(action, seqs[idx[0], 0])
+    w = torch.exp(cfg.elite_weight_beta * (top - top[0]))
+    w = (w / w.sum())[:, None, None]
+    e_mean = (w * seqs[idx]).sum(0)
+    torch.testing.assert_close(info.plan, 0.5 * torch.zeros(10, 4) + 0.5 * e_mean)
 
 
 # --- agents --------------------------------------------------------------------------------------

@@ -107,3 +107,45 @@ def test_export_text_prints_indented_rules_with_counts():
         "|   dist >= 43.3",
         "|   |   leaf 3: reward +0.500",
     ]
+
+
+def _random_tree(n_leaves: int, n_features: int, rng: np.random.Generator) -> RewardTree:
+    feature, threshold, left, right, value = [-1], [np.nan], [-1], [-1], [float(rng.normal())]
+    leaves = [0]
+    while len(leaves) < n_leaves:
+        node = leaves.pop(int(rng.integers(len(leaves))))
+        feature[node], threshold[node] = int(rng.integers(n_features)), float(rng.normal())
+        for side in (left, right):
+            side[node] = len(feature)
+            leaves.append(len(feature))
+            feature.append(-1), threshold.append(np.nan), left.append(-1), right.append(-1)
+            value.append(float(rng.normal()))
+    return RewardTree([f"f{i}" for i in range(n_features)], feature, threshold, left, right, value)
+
+
+@pytest.mark.parametrize("n_leaves", [1, 2, 7, 40])
+def test_torch_predict_without_a_level_loop_equals_the_walk(n_leaves, monkeypatch):
+    # the planner's lookup (all splits at once, leaf by path counts) against the level-by-level walk,
+    # with NaN and +-inf features and values exactly on thresholds
+    rng = np.random.default_rng(n_leaves)
+    tree = _random_tree(n_leaves, 6, rng)
+    X = rng.normal(size=(5, 40, 6))
+    X[0, :6] = np.nan
+    X[1, :3, 2] = np.inf
+    X[1, 3:6, 4] = -np.inf
+    internal = np.flatnonzero(tree.feature >= 0)
+    for k, node in enumerate(internal[:10]):
+        X[2, k, tree.feature[node]] = tree.threshold[node]  # ties go right
+    for dtype in (torch.float64, torch.float32):
+        Xt = torch.as_tensor(X, dtype=dtype)
+        got = tree.predict(Xt)
+        walk = tree._torch_arrays(Xt.device, Xt.dtype)[5][tree._nodes_torch(Xt)]
+        assert got.shape == (5, 40) and got.dtype == dtype
+        assert torch.equal(got, walk)
+    np.testing.assert_array_equal(tree.predict(torch.as_tensor(X)).numpy(), tree.predict(X))
+    # big batches walk the tree instead (memory): same rewards
+    matrix = tree.predict(torch.as_tensor(X))
+    monkeypatch.setattr(RewardTree, "_MATRIX_LOOKUP_MAX", 0)
+    assert torch.equal(tree.predict(torch.as_tensor(X)), matrix)
+    with pytest.raises(JetxError):
+        tree.predict(torch.zeros(3, 5))

@@ -219,7 +219,7 @@ def _traj(task: str, T: int = 2) -> Trajectory:
 
 
 def _hand_run(folder: Path, task: str, model: str, seed: int, orr: float | None, tau: float,
-              finished: bool = True, **settings: object) -> None:
+              finished: bool = True, sweep: dict | None = None, **settings: object) -> None:
     cfg = TrainConfig(task=task, model=model, seed=seed, **{"episodes": 20, "prefs": 100, **settings})
     name = f"{task}-{model}-s{seed}" + "".join(f"-{k}{v}" for k, v in settings.items() if k != "episodes")
     store = RunStore.create(folder / "runs" / name, {"train": cfg.to_dict(), "task": task, "model": model,
@@ -230,6 +230,8 @@ def _hand_run(folder: Path, task: str, model: str, seed: int, orr: float | None,
             store.add_trajectory(_traj(task), episode=e, traj_id=e - 1)
             store.put_metrics(e, {"orr": 0.5, "eval_kendall": tau if e == n else -1.0, "n_leaves": 4})
     store.set_status("finished" if finished else "running")
+    if sweep is not None:
+        store.set_meta("sweep", sweep)
     if orr is not None:
         store.put_artifact("eval/5", json.dumps({"orr": orr, "rollouts": 5}).encode())
     store.close()
@@ -308,6 +310,19 @@ def test_sensitivity_medians_and_nn_minus_tree_gap_by_hand(tmp_path):
     assert "Sensitivity to preferences K_max" in html
     assert '"ticktext":["50","\\u003cb\\u003e100\\u003c\\u002fb\\u003e"]' in html  # the base value in bold
     assert Path(result["paths"]["sensitivity_md"]).read_text().count("(base)") == 2
+
+
+def test_sensitivity_leaves_out_runs_still_in_flight(tmp_path):
+    """A noisy run in flight has no recorded target error rate yet: it must not become a row of its own."""
+    _manifest(tmp_path, {"episodes": 20, "prefs": 100, "error_rate": 0.0}, {"error_rate": [0.3]})
+    _hand_run(tmp_path, "chase", "tree", 0, 0.1, tau=0.8)
+    _hand_run(tmp_path, "chase", "tree", 0, 0.2, tau=0.7, sweep={"error_rate": 0.3}, beta=30.0)
+    _hand_run(tmp_path, "chase", "tree", 1, None, tau=0.5, finished=False, sweep={}, beta=30.0)  # in flight
+    data = agg.load_sweep(tmp_path)
+    points, gaps = agg.sensitivity(data)
+    assert sorted(p.value for p in points if p.factor == "error_rate") == [0.0, 0.3]
+    assert [g.value for g in gaps if g.factor == "error_rate"] == [0.0, 0.3]
+    assert "None" not in agg.sensitivity_markdown(points, gaps, data)
 
 
 def test_sweep_report_errors(tmp_path, capsys):

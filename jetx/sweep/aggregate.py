@@ -344,7 +344,9 @@ class GapPoint:
 def _values(data: SweepData, factor: str) -> list[Any]:
     vals: dict[str, Any] = {}
     for r in data.runs:
-        if data.at_base(r, except_factor=factor):
+        # only complete runs: one in flight may not know its settings yet (a noisy run's target error
+        # rate is recorded when it finishes), and would show up as a row of its own
+        if r.complete and data.at_base(r, except_factor=factor):
             vals.setdefault(format_value(r.settings.get(factor)), r.settings.get(factor))
     return sorted(vals.values(), key=lambda v: (v is None, v if isinstance(v, (int, float)) else str(v)))
 

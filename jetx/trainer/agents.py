@@ -2,7 +2,8 @@
 
 ``PetsAgent`` satisfies the `Policy` protocol of docs/architecture.md (``reset()``, ``act(state [37]) ->
 action [4] in [-1, 1]``). Every decision runs `jetx.trainer.planner.CEMPlanner` from the current state: the
-candidates' predicted transitions (s_h, s_{h+1}) go through `jetx.trainer.features.features` and the reward
+candidates' predicted transitions (s_h, s_{h+1}) go through `jetx.trainer.features.trajectory_features`
+(the features of `features`, each state's part computed once) and the reward
 model's ``predict`` on torch tensors, batched over candidates and horizon steps (paper eq.
 pets_action_sequence_eval). The first action is executed, and the agent re-plans at the next step.
 
@@ -23,7 +24,7 @@ import torch
 
 from jetx.errors import JetxError
 from jetx.trainer.dynamics import DynamicsEnsemble, load_dynamics
-from jetx.trainer.features import FEATURE_NAMES, features
+from jetx.trainer.features import FEATURE_NAMES, features, trajectory_features
 from jetx.trainer.planner import CEMPlanner, ModelObjective, PlanInfo, PlannerConfig
 from jetx.trainer.state import ACTION_DIM, STATE_DIM
 
@@ -74,7 +75,9 @@ class PetsAgent:
         self.threads = threads
         self.generator = torch.Generator().manual_seed(int(rng.integers(0, 2**63 - 1)))
         self.planner = CEMPlanner(self.config, ACTION_DIM, self.generator)
-        self.objective = ModelObjective(dynamics, self._reward, self.config, self.generator)
+        self.objective = ModelObjective(
+            dynamics, self._reward, self.config, self.generator, trajectory_reward_fn=self._trajectory_reward
+        )
         dynamics.eval()
         self.last_info: PlanInfo | None = None
         self.n_fallbacks = 0
@@ -83,6 +86,11 @@ class PetsAgent:
     def _reward(self, states: torch.Tensor, next_states: torch.Tensor) -> torch.Tensor:
         """Reward model on the features of predicted transitions: [..., 37] x 2 -> [...]."""
         return self.reward_model.predict(features(states, next_states))
+
+    def _trajectory_reward(self, states: torch.Tensor) -> torch.Tensor:
+        """The same on time-major predicted states: [H + 1, ..., 37] -> rewards of the H transitions [H, ...]
+        (the planner's path: `trajectory_features` computes each state's part once)."""
+        return self.reward_model.predict(trajectory_features(states, 0))
 
     def _apply_threads(self) -> None:
         # once per episode, not per decision: torch.get/set_num_threads cost ~1 ms on a busy machine

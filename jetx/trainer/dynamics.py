@@ -23,7 +23,9 @@ still predicted (from velocity and attitude).
 Implementation: all members live in batched tensors (weights [E, in, out]); `step_all` runs every member
 on its own batch with one `torch.baddbmm` per layer, `step` runs one member (TS1 planning) with
 `torch.addmm`. For inference the input and output normalisation are folded into the first and last
-layer (`fold`), so a planning step is ~15 small tensor ops. After a step the predicted state is clamped
+layer (`fold`). `rollout`, the planner's path, predicts a whole horizon: the first layer's action part
+for all steps in one matmul up front, then per step ~12 tensor ops (the hidden layers' matmul and ReLU
+fused, the state written into one preallocated buffer). After a step the predicted state is clamped
 into the training states' range (plus 10% of it; horizontal positions unbounded) and the four attitude
 axes are re-normalised to unit length, which keeps multi-step rollouts in the region the model knows and
 on the unit sphere.
@@ -53,6 +55,24 @@ _UNIT_VECTOR_INDICES: tuple[int, ...] = tuple(
     i for sl in (EJ_FWD, EJ_UP, RJ_FWD, RJ_UP) for i in range(sl.start, sl.stop)
 )
 
+
+def _addmm_relu() -> Any:
+    """``torch._addmm_activation`` (bias, x, w) -> relu(bias + x @ w) in one call: an internal op of torch
+    (since 1.13) with the arithmetic of addmm then relu_, one dispatch less per layer in `rollout`. None
+    where this torch lacks it or it does not behave so (checked once, on a tiny case)."""
+    fn = getattr(torch, "_addmm_activation", None)
+    if fn is None:
+        return None
+    try:
+        b, x = torch.tensor([0.5, -2.0]), torch.tensor([[1.0, -1.0], [2.0, 0.5]])
+        w = torch.tensor([[1.0, 2.0], [3.0, -1.0]])
+        ok = torch.equal(fn(b, x, w), torch.relu(torch.addmm(b, x, w)))
+    except Exception:  # a changed signature or a missing kernel: use addmm and relu_
+        return None
+    return fn if ok else None
+
+
+_ADDMM_RELU: Any = _addmm_relu()
 
 # Hidden-layer nonlinearities: (out-of-place for training, in-place for inference).
 ACTIVATIONS: dict[str, tuple[Any, Any]] = {
@@ -126,6 +146,11 @@ class _Folded:
     ``weights``/``biases``: hidden layers then the mean head, W [E, in, out] and b [E, 1, out];
     ``logvar_w``/``logvar_b``: the raw log-variance head (probabilistic members only, used when sampling);
     ``member_*``: the same per member as contiguous 2-D W [in, out] and b [out] (TS1 path, `addmm`).
+    ``state_w``/``action_w``: the first layer's state rows [E, 37, out] and action rows [E, 4, out],
+    ``member_state_w``/``member_action_w`` the same per member [37, out], [4, out] (`rollout`: the
+    action part of every horizon step is one matmul up front, so a step needs no concatenation).
+    ``bounded``: whether any state bound is finite (else `rollout` skips the clamp: it would change
+    nothing), for the bound tensors identified by ``bounds_key`` (their ids and in-place versions).
     """
 
     weights: list[Tensor]
@@ -135,6 +160,12 @@ class _Folded:
     member_weights: list[list[Tensor]] = field(default_factory=list)
     member_biases: list[list[Tensor]] = field(default_factory=list)
     member_logvar: list[tuple[Tensor, Tensor]] = field(default_factory=list)
+    state_w: Tensor | None = None
+    action_w: Tensor | None = None
+    member_state_w: list[Tensor] = field(default_factory=list)
+    member_action_w: list[Tensor] = field(default_factory=list)
+    bounded: bool = True
+    bounds_key: tuple = ()
 
 
 class DynamicsEnsemble(nn.Module):
@@ -300,6 +331,10 @@ class DynamicsEnsemble(nn.Module):
         folded.member_biases = [[b[e, 0].contiguous() for b in bs] for e in range(c.n_members)]
         if lv_w is not None and lv_b is not None:
             folded.member_logvar = [(lv_w[e].contiguous(), lv_b[e, 0].contiguous()) for e in range(c.n_members)]
+        folded.state_w = ws[0][:, :STATE_DIM].contiguous()
+        folded.action_w = ws[0][:, STATE_DIM:].contiguous()
+        folded.member_state_w = [folded.state_w[e].contiguous() for e in range(c.n_members)]
+        folded.member_action_w = [folded.action_w[e].contiguous() for e in range(c.n_members)]
         # Unit-axis renormalisation as one small matmul: sq @ G sums the squares within each attitude
         # axis (and is 0 elsewhere), plus 1 for the other values, so nxt * rsqrt(.) only rescales axes.
         g = torch.zeros(STATE_DIM, STATE_DIM)
@@ -353,6 +388,86 @@ class DynamicsEnsemble(nn.Module):
         delta = torch.addmm(bs[-1], h, ws[-1])
         head = f.member_logvar[member] if f.member_logvar else None
         return self._finish(states, delta, h, head, generator)
+
+    def rollout(
+        self, state: Tensor, actions: Tensor, member: int | None = None, generator: torch.Generator | None = None
+    ) -> Tensor:
+        """Open-loop predicted states of action sequences from one state, time-major.
+
+        Args:
+            state: the start state [37] (or one per candidate [N, 37]; with ``member`` None also [E, N, 37]).
+            actions: action sequences [N, H, 4].
+            member: the one member predicting every step (TS1), or None: every member propagates every
+                candidate on its own trajectory (one particle per member).
+            generator: sample each step's change from the members' Gaussians (probabilistic members
+                only); None: the mean.
+
+        Returns:
+            [H + 1, N, 37] (``member`` given) or [H + 1, E, N, 37] (None): index 0 is ``state``, index
+            h + 1 the state after action h. The same states as applying `step` / `step_all` H times
+            (float rounding aside): the action part of the first layer is computed for all H steps in
+            one matmul, and each step writes into one preallocated buffer.
+        """
+        f = self.fold()
+        n, horizon = actions.shape[0], actions.shape[1]
+        e = self.n_members
+        lead = (n,) if member is not None else (e, n)
+        out = torch.empty((horizon + 1, *lead, STATE_DIM), dtype=actions.dtype, device=actions.device)
+        out[0] = state
+        steps = out.unbind(0)
+        if generator is not None and f.logvar_w is not None:
+            # sampled dynamics: the per-step path, so the noise is drawn exactly as `step` / `step_all` do
+            if member is None:
+                acts = actions.unsqueeze(0).expand(e, *actions.shape)
+                for h in range(horizon):
+                    steps[h + 1].copy_(self.step_all(steps[h], acts[:, :, h], generator))
+            else:
+                for h in range(horizon):
+                    steps[h + 1].copy_(self.step(steps[h], actions[:, h], member, generator))
+            return out
+        a_tm = actions.transpose(0, 1).reshape(horizon * n, ACTION_DIM)  # time-major rows
+        if member is not None:
+            ws, bs = f.member_weights[member], f.member_biases[member]
+            w_state = f.member_state_w[member]
+            # first layer's action part (and bias) of every step at once: [H, N, hidden]
+            pre = torch.addmm(bs[0], a_tm, f.member_action_w[member]).view(horizon, n, -1).unbind(0)
+            mm = torch.addmm
+        else:
+            ws, bs = f.weights, f.biases
+            w_state = f.state_w
+            pre = torch.matmul(a_tm.view(horizon, 1, n, ACTION_DIM), f.action_w).add_(bs[0]).unbind(0)
+            mm = torch.baddbmm
+        hidden = list(zip(bs[1:-1], ws[1:-1]))
+        b_last, w_last = bs[-1], ws[-1]
+        batched = member is None
+        fused = not batched and self.config.activation == "relu" and _ADDMM_RELU is not None
+        act = self._act_
+        lo, hi = self.state_low, self.state_high
+        key = (id(lo), lo._version, id(hi), hi._version)
+        if f.bounds_key != key:  # the bounds are read live, as in `_finish`
+            f.bounded, f.bounds_key = bool(torch.isfinite(lo).any() or torch.isfinite(hi).any()), key
+        bounded = f.bounded
+        g, add = self._renorm
+        shape = steps[0].shape
+        for h in range(horizon):
+            s = steps[h]
+            x = act(pre[h].baddbmm_(s, w_state) if batched else pre[h].addmm_(s, w_state))  # in place: no copy
+            if fused:
+                for b, w in hidden:
+                    x = _ADDMM_RELU(b, x, w)
+            else:
+                for b, w in hidden:
+                    x = act(mm(b, x, w))
+            nxt = mm(b_last, x, w_last).add_(s)  # state + change
+            if bounded:
+                nxt = nxt.clamp_(lo, hi)
+            # attitude axes to unit length, as in `_finish`
+            if batched:
+                scale = torch.addmm(add, (nxt * nxt).view(-1, STATE_DIM), g).rsqrt_().view(shape)
+            else:
+                scale = torch.addmm(add, nxt * nxt, g).rsqrt_()
+            torch.mul(nxt, scale, out=steps[h + 1])
+        return out
 
     def predict_next(self, states: Tensor, actions: Tensor) -> Tensor:
         """Every member's mean next state for one shared batch: [N, 37], [N, 4] -> [E, N, 37]."""

@@ -69,6 +69,7 @@ changes either way.
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
 
@@ -331,6 +332,8 @@ def features(state: Array, next_state: Array) -> Array:
         s0, s1 = broadcast(s0, s1)
     except (ValueError, RuntimeError) as exc:
         raise JetxError(f"state shapes {tuple(s0.shape)} and {tuple(s1.shape)} do not broadcast") from exc
+    if is_torch(s0):
+        return _features_torch(stack([s0, s1], 0))[0]
     xp = namespace(s0)
 
     # Component-first layout [37, 2 (time: state, next_state), ...]: every operation below serves both
@@ -392,6 +395,167 @@ def features(state: Array, next_state: Array) -> Array:
     return stack_last([cols[name] for name in FEATURE_NAMES])
 
 
+def trajectory_features(states: Array, dim: int = -2) -> Array:
+    """The features of every consecutive transition along axis ``dim`` of a sequence of states.
+
+    Args:
+        states: [..., T + 1, ..., 37] states (numpy or torch) with time along ``dim`` (not the last axis).
+        dim: the time axis.
+
+    Returns:
+        [..., T, ..., 30]: along ``dim``, the features of ``states[t] -> states[t + 1]``; equal to
+        ``features(states[:-1], states[1:])`` taken along ``dim`` (float rounding aside). The planner's
+        path: in torch, every per-state quantity (attitude, angles, distances) is computed once per
+        state instead of once as ``state`` and again as ``next_state``.
+
+    Raises:
+        JetxError: if the last axis is not 37 long, ``dim`` is the last axis or the sequence is shorter than 2.
+    """
+    x = as_float(states)
+    if x.ndim < 2 or x.shape[-1] != STATE_DIM:
+        raise JetxError(f"trajectory features need states [..., T + 1, ..., {STATE_DIM}], got shape {tuple(x.shape)}")
+    axis = dim % x.ndim
+    if axis == x.ndim - 1 or x.shape[axis] < 2:
+        raise JetxError(f"trajectory features need a time axis of at least 2 states (not the last axis), "
+                        f"got dim={dim} of shape {tuple(x.shape)}")
+    if is_torch(x):
+        return _features_torch(x.movedim(axis, 0)).movedim(0, axis)
+    t = x.shape[axis]
+    return features(np.take(x, range(t - 1), axis=axis), np.take(x, range(1, t), axis=axis))
+
+
+# --- the torch path -------------------------------------------------------------------------------
+# The same arithmetic as the array code of `features` (operation for operation where it matters for
+# rounding), arranged for torch: per-state quantities once per state of a time axis, grouped so that
+# one kernel serves many values, and views instead of per-component indexing (each torch op costs ~1 us
+# of dispatch, more than its arithmetic on a planner batch). tests/test_features.py checks it against
+# the numpy code.
+
+# State components the features read, gathered component-first in one copy (`_features_torch`):
+# [0:12] attitude axes: EJ fwd, EJ up, RJ fwd, RJ up; [12:15] RJ position; [15:18] EJ position;
+# [18] EJ thrust; [19:22] EJ velocity; [22:25] EJ acceleration.
+_TORCH_COMPONENTS: tuple[int, ...] = (
+    *range(EJ_FWD.start, EJ_UP.stop), *range(RJ_FWD.start, RJ_UP.stop), *range(RJ_POS.start, RJ_POS.stop),
+    *range(EJ_POS.start, EJ_POS.stop), EJ_THRUST, *range(EJ_VEL.start, EJ_VEL.stop),
+    *range(EJ_ACC.start, EJ_ACC.stop),
+)
+# Rows of the per-state block S in `_features_torch`.
+_S_ROWS: tuple[str, ...] = (*_PAIRED, "pitch", "roll", "heading", "alt", "thrust", "abs_roll", "abs_lr_offset",
+                            "speed", "g_force")
+# Rows of the block that `_features_torch` gathers the output columns from: S of the next state, the
+# signed changes of the paired values, |changes| of EJ's (pitch, roll, heading, alt, thrust), wrapped
+# changes of its (roll, heading).
+_OUT_ROWS: tuple[str, ...] = (
+    *_S_ROWS,
+    *("closing_speed" if name == "dist" else f"delta_{name}" for name in _PAIRED),
+    "pitch_rate", "_abs_roll_change", "_abs_heading_change", "_abs_alt_change", "delta_thrust", "roll_rate",
+    "yaw_rate",
+)
+_OUT_INDEX: tuple[int, ...] = tuple(_OUT_ROWS.index(name) for name in FEATURE_NAMES)
+_torch_constants: dict[tuple, tuple] = {}
+
+
+def _torch_consts(like: Array, ndim: int) -> tuple:
+    """Index tensors and constants of `_features_torch` for `like`'s dtype and device (cached).
+
+    The scalars are 0-dim tensors of the features' dtype: the same arithmetic as Python numbers (which
+    torch converts to that dtype), without wrapping a number into a tensor at every operation.
+    """
+    key = (like.dtype, like.device, ndim)
+    if key not in _torch_constants:
+        torch = sys.modules["torch"]
+        ones = (1,) * ndim
+
+        def t(*v: float) -> Array:
+            return torch.tensor(v[0] if len(v) == 1 else v, dtype=like.dtype, device=like.device)
+
+        _torch_constants[key] = (
+            torch.tensor(_TORCH_COMPONENTS, device=like.device),
+            torch.tensor([1, 2, 0], device=like.device), torch.tensor([2, 0, 1], device=like.device),
+            torch.tensor(_OUT_INDEX, device=like.device),
+            t(_TINY), t(LENGTH_UNIT_M), t(_BELLY2), t(_TWO_PI),
+            t(LENGTH_UNIT_M, THRUST_UNIT_N).view(2, *ones),  # units of (EJ height -> alt, thrust)
+            # added to (velocity, acceleration): gravity on the vertical acceleration, for g_force
+            t(0.0, 0.0, 0.0, 0.0, 0.0, G).view(2, 3, *ones),
+            t(LENGTH_UNIT_M, G).view(2, *ones),  # units of their norms: speed, g_force
+        )
+    return _torch_constants[key]
+
+
+def _wrap_abs_t(x: Array, two_pi: Array) -> Array:
+    """`_wrap_abs` with 2 pi as a tensor."""
+    r = x.remainder(two_pi)
+    return (two_pi - r).minimum(r)
+
+
+def _cross_t(a: Array, b: Array, dim: int, i120: Array, i201: Array) -> Array:
+    """`_cross0` along axis ``dim``: the same products and differences, component by component (not
+    torch.linalg.cross, whose fused multiply-adds leave a rounding residue, not 0, for parallel axes)."""
+    a1, a2 = a.index_select(dim, i120), a.index_select(dim, i201)
+    return a1 * b.index_select(dim, i201) - a2 * b.index_select(dim, i120)
+
+
+def _features_torch(x: Array) -> Array:
+    """`features` of the transitions x[t] -> x[t + 1] of torch states x [T + 1, ..., 37] -> [T, ..., 30]."""
+    torch = sys.modules["torch"]
+    consts = _torch_consts(x, x.ndim - 1)
+    comp, i120, i201, out_index, tiny, L, belly2, two_pi, alt_thrust_unit, va_offset, va_unit = consts
+    C = x.movedim(-1, 0).index_select(0, comp)  # [25, T + 1, ...], contiguous
+    rest = C.shape[1:]
+    # attitude axes [2 (jet: EJ, RJ), 2 (fwd, up), 3 (x, y, z), T + 1, ...], normalised
+    ax = C[:12].view(2, 2, 3, *rest)
+    ax = ax / ((ax * ax).sum(2, keepdim=True) + tiny).sqrt()
+    f, u = ax.unbind(1)  # [2 jet, 3, T + 1, ...]
+    r = _cross_t(f, u, 1, i120, i201)  # right = forward x up
+    d = (C[12:15] - C[15:18]) / L  # EJ -> RJ [3, T + 1, ...]
+
+    # pitch, roll, heading of both jets (`_attitude`, written out as there: a fused multiply-add or
+    # -r_z for the roll's numerator would change the sign of a zero, and so the angle of a degenerate
+    # axis pair, against the numpy code): one atan2 -> [3, 2 jet, T + 1, ...]
+    fx, fy, fz = f.unbind(1)
+    ux, uy, uz = u.unbind(1)
+    hor2 = fx * fx + fy * fy
+    belly = fz * (belly2 / (hor2 + belly2))
+    att = torch.atan2(
+        torch.stack([fz, ux * fy - uy * fx, fx - belly * ux]),
+        torch.stack([(hor2 + tiny).sqrt(), uz * hor2 - fz * (ux * fx + uy * fy), fy - belly * uy]),
+    )
+    # fwd, up, right and line-of-sight errors (`_angle0`) of the pairs (EJ fwd, RJ fwd), (EJ up, RJ up),
+    # (EJ right, RJ right), (EJ fwd, d): [4, T + 1, ...]
+    ab = torch.cat([ax[0], r[:1], ax[0, :1], ax[1], r[1:], d[None]])  # [8 (a of the 4 pairs, then b), 3, ...]
+    a, b = ab[:4], ab[4:]
+    r_rj = r[1]
+    va = C[19:25].view(2, 3, *rest) + va_offset  # velocity, acceleration + g
+    # every remaining norm at once: |a x b| of the 4 pairs, |d|, |RJ right|, |velocity|, |acc + g|
+    vec = torch.cat([_cross_t(a, b, 1, i120, i201), d[None], r_rj[None], va])  # [8, 3, ...]
+    sq = vec * vec
+    norm = (sq.sum(1) + tiny).sqrt()  # [8, T + 1, ...]
+    angles = torch.atan2(norm[:4], (a * b).sum(1))
+    dsq = sq[4]
+    diff = att[:, 0] - att[:, 1]  # EJ - RJ: pitch, roll, heading
+    S = torch.cat([
+        torch.stack([
+            norm[4],  # dist
+            -d[2],  # alt_error: (EJ z - RJ z) / L
+            (dsq[0] + dsq[1] + tiny).sqrt(),  # dist_hor
+            diff[0].abs(),  # pitch_error
+        ]),
+        _wrap_abs_t(diff[1:], two_pi),  # roll_error, hdg_error
+        angles,
+        att[:, 0],  # EJ pitch, roll, heading
+        C[17:19] / alt_thrust_unit,  # alt (EJ height), thrust
+        torch.stack([
+            att[1, 0].abs(),  # abs_roll
+            (d * r_rj).sum(0).abs() / norm[5],  # abs_lr_offset
+        ]),
+        norm[6:] / va_unit,  # speed, g_force
+    ])  # [19, T + 1, ...] in _S_ROWS order
+    S1, S0 = S[:, 1:], S[:, :-1]
+    D = S1 - S0
+    out = torch.cat([S1, D[:10], D[10:15].abs(), _wrap_abs_t(D[11:13], two_pi)])  # _OUT_ROWS
+    return out.movedim(0, -1).index_select(-1, out_index)
+
+
 def attitude(state: Array) -> Array:
     """Euler angles of both jets, decoded from their axes exactly as the features do.
 
@@ -425,4 +589,5 @@ def feature_index(names: list[str] | tuple[str, ...]) -> list[int]:
     return out
 
 
-__all__ = ["FEATURE_NAMES", "FEATURE_INDEX", "FEATURE_UNITS", "N_FEATURES", "attitude", "features", "feature_index"]
+__all__ = ["FEATURE_NAMES", "FEATURE_INDEX", "FEATURE_UNITS", "N_FEATURES", "attitude", "features", "feature_index",
+           "trajectory_features"]

@@ -31,6 +31,7 @@ returned action is never NaN.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable, Protocol
 
@@ -120,18 +121,31 @@ class _Dynamics(Protocol):
     def step_all(self, states: Tensor, actions: Tensor, generator: torch.Generator | None = None) -> Tensor: ...
 
 
+def _exp(x: float) -> float:
+    """math.exp, inf instead of OverflowError (as torch.exp)."""
+    return math.exp(x) if x < 709.0 else math.inf
+
+
+_BOUNDS: dict[tuple, Tensor] = {}  # (low, high) as a tensor, per dtype, device and shape (`truncated_normal`)
+
+
 def truncated_normal(mean: Tensor, std: Tensor, low: float, high: float, n: int, generator: torch.Generator) -> Tensor:
     """n samples of independent Gaussians N(mean, std^2) truncated to [low, high]: [*shape] -> [n, *shape].
 
     Exact inverse-CDF sampling: u ~ U(Phi(a), Phi(b)), x = mean + std * Phi^-1(u); no rejection loop.
+    Both bounds' CDFs come from one ndtr call, and each step of the sample is one fused op (lerp,
+    addcmul): the planner draws 10 times per decision.
     """
     std = std.clamp_min(1e-6)
-    cdf_lo = torch.special.ndtr((low - mean) / std)
-    cdf_hi = torch.special.ndtr((high - mean) / std)
-    u = torch.rand((n, *mean.shape), generator=generator, dtype=mean.dtype)
-    u = (cdf_lo + u * (cdf_hi - cdf_lo)).clamp_(1e-7, 1.0 - 1e-7)
-    x = mean + std * torch.special.ndtri(u)
-    return x.clamp_(low, high)
+    key = (low, high, mean.dtype, mean.device, mean.dim())
+    bounds = _BOUNDS.get(key)
+    if bounds is None:
+        bounds = torch.tensor([low, high], dtype=mean.dtype, device=mean.device).view(2, *(1,) * mean.dim())
+        _BOUNDS[key] = bounds
+    cdf_lo, cdf_hi = torch.special.ndtr((bounds - mean) / std).unbind(0)
+    u = torch.rand((n, *mean.shape), generator=generator, dtype=mean.dtype, device=mean.device)
+    u = torch.lerp(cdf_lo, cdf_hi, u).clamp_(1e-7, 1.0 - 1e-7)  # Phi(a) + u (Phi(b) - Phi(a))
+    return torch.addcmul(mean, std, torch.special.ndtri(u)).clamp_(low, high)
 
 
 class CEMPlanner:
@@ -173,35 +187,40 @@ class CEMPlanner:
         std = torch.full_like(mean, c.init_std)
         mean_returns: list[float] = []
         n_nonfinite = 0
-        best_action: Tensor | None = None
+        best_elites: Tensor | None = None  # elites of the latest iteration with a finite candidate
         best_return = float("-inf")
+        ninf = float("-inf")
         for it in range(c.iterations):
             seqs = truncated_normal(mean, std, c.action_low, c.action_high, c.candidates, self.generator)
-            ret = objective(seqs, it)
-            finite = torch.isfinite(ret)
-            ret = torch.where(finite, ret, torch.full_like(ret, float("-inf")))
+            # NaN and +-inf returns -> -inf: never an elite (topk ranks -inf last)
+            ret = objective(seqs, it).nan_to_num(nan=ninf, posinf=ninf, neginf=ninf)
             top, idx = torch.topk(ret, c.elites)
-            n_fin = int(finite.sum())
+            finite_ret = [r for r in ret.tolist() if r != ninf]
+            n_fin = len(finite_ret)
             n_nonfinite += c.candidates - n_fin
             if n_fin == 0:
                 mean_returns.append(float("nan"))
-                best_action, best_return = None, float("-inf")
+                best_elites, best_return = None, ninf
                 continue  # nothing to learn from: keep the sampling distribution
-            mean_returns.append(float(ret[finite].mean()))
-            elites = seqs[idx]
+            mean_returns.append(math.fsum(finite_ret) / n_fin)
+            tops = top.tolist()
             # weights exp(beta (R - R_best)); non-finite elites weigh 0 (also for beta = 0, where 0 * -inf is NaN)
-            w = torch.exp(c.elite_weight_beta * (top - top[0])).masked_fill_(~torch.isfinite(top), 0.0)
-            w = (w / w.sum())[:, None, None]
-            e_mean = (w * elites).sum(0)
-            e_std = ((w * (elites - e_mean) ** 2).sum(0)).sqrt()
-            mean = (1 - c.update_rate) * mean + c.update_rate * e_mean
-            std = (1 - c.update_rate) * std + c.update_rate * e_std
-            best_action, best_return = elites[0, 0], float(top[0])
-        fallback = best_action is None
+            w = [_exp(c.elite_weight_beta * (t - tops[0])) if t != ninf else 0.0 for t in tops]
+            total = math.fsum(w)
+            w_t = torch.tensor([x / total for x in w], dtype=seqs.dtype, device=seqs.device)
+            elites = seqs.index_select(0, idx)
+            flat = elites.view(c.elites, -1)
+            e_mean = w_t @ flat
+            dev = flat - e_mean
+            e_std = (w_t @ (dev * dev)).sqrt_().view_as(mean)
+            mean = mean.lerp(e_mean.view_as(mean), c.update_rate)  # (1 - rate) mean + rate e_mean
+            std = std.lerp(e_std, c.update_rate)
+            best_elites, best_return = elites, tops[0]
+        fallback = best_elites is None
         if fallback:
             action = start[0].clone()
         elif c.action_choice == "best":
-            action = best_action.clone()  # type: ignore[union-attr]
+            action = best_elites[0, 0].clone()  # type: ignore[index]
         else:
             action = mean[0].clone()
         # warm start of the next decision: this plan shifted by one step, the new last step at mid-range
@@ -216,7 +235,13 @@ class ModelObjective:
     ``reward_fn(states [..., H, 37], next_states [..., H, 37]) -> rewards [..., H]`` is the reward model
     applied to the features of each predicted transition (see `jetx.trainer.agents`), called once per CEM
     iteration on all candidates' horizons at once (one features call and one reward-model call per
-    iteration, not per step).
+    iteration, not per step). ``trajectory_reward_fn(states [H + 1, ..., 37]) -> rewards [H, ...]``, if
+    given, is used instead: the same rewards from the time-major predicted states (`PetsAgent`'s passes
+    them through `jetx.trainer.features.trajectory_features`, which computes each state's part once).
+
+    With a dynamics model that has ``rollout(state, actions, member, generator)`` (`DynamicsEnsemble`)
+    the horizon is predicted by it (one buffer, the first layer's action part up front); otherwise by
+    H calls of ``step`` / ``step_all``.
     """
 
     def __init__(
@@ -225,9 +250,11 @@ class ModelObjective:
         reward_fn: Callable[[Tensor, Tensor], Tensor],
         config: PlannerConfig,
         generator: torch.Generator,
+        trajectory_reward_fn: Callable[[Tensor], Tensor] | None = None,
     ) -> None:
         self.dynamics = dynamics
         self.reward_fn = reward_fn
+        self.trajectory_reward_fn = trajectory_reward_fn
         self.config = config
         self.generator = generator
         self.state: Tensor | None = None
@@ -239,10 +266,13 @@ class ModelObjective:
         """The state [37] planning starts from."""
         self.state = state
 
-    def rollout(self, actions: Tensor, member: int | None) -> Tensor:
-        """Predicted states [N, H + 1, 37] (one member) or [E, N, H + 1, 37] (member None: all)."""
+    def _rollout_time_major(self, actions: Tensor, member: int | None) -> Tensor:
+        """Predicted states [H + 1, N, 37] (one member) or [H + 1, E, N, 37] (member None: all)."""
         assert self.state is not None, "set_state first"
         noise = self.generator if self.config.sample_dynamics else None
+        fast = getattr(self.dynamics, "rollout", None)
+        if fast is not None:
+            return fast(self.state, actions, member, noise)
         n, horizon = actions.shape[0], actions.shape[1]
         if member is None:
             e = self.dynamics.n_members
@@ -252,13 +282,17 @@ class ModelObjective:
             for h in range(horizon):
                 s = self.dynamics.step_all(s, acts[:, :, h], noise)
                 states.append(s)
-            return torch.stack(states, dim=2)
+            return torch.stack(states, dim=0)
         s = self.state.expand(n, self.state.shape[-1])
         states = [s]
         for h in range(horizon):
             s = self.dynamics.step(s, actions[:, h], member, noise)
             states.append(s)
-        return torch.stack(states, dim=1)
+        return torch.stack(states, dim=0)
+
+    def rollout(self, actions: Tensor, member: int | None) -> Tensor:
+        """Predicted states [N, H + 1, 37] (one member) or [E, N, H + 1, 37] (member None: all)."""
+        return self._rollout_time_major(actions, member).movedim(0, -2)
 
     def __call__(self, actions: Tensor, iteration: int) -> Tensor:
         """Returns [N] of action sequences [N, H, A]; non-finite where a prediction diverged."""
@@ -266,14 +300,19 @@ class ModelObjective:
             member = int(torch.randint(self.dynamics.n_members, (1,), generator=self.generator))
         else:
             member = None
-        traj = self.rollout(actions, member)
-        r = self.reward_fn(traj[..., :-1, :], traj[..., 1:, :])
+        traj = self._rollout_time_major(actions, member)  # [H + 1, (E,) N, 37]
+        if self.trajectory_reward_fn is not None:
+            r = self.trajectory_reward_fn(traj)  # [H, (E,) N]
+        else:
+            tm = traj.movedim(0, -2)
+            r = self.reward_fn(tm[..., :-1, :], tm[..., 1:, :]).movedim(-1, 0)
         if self._discounts is not None:
-            r = r * self._discounts
-        ret = r.sum(-1)
-        # a NaN state can still map to a finite reward (e.g. a tree sends NaN right): check the states too
-        bad = ~torch.isfinite(traj).all(dim=-1).all(dim=-1)
-        ret = ret.masked_fill(bad, float("nan"))
+            r = r * self._discounts.view(-1, *(1,) * (r.dim() - 1))
+        ret = r.sum(0)
+        # a NaN state can still map to a finite reward (e.g. a tree sends NaN right): check the states too.
+        # max |x| over each candidate's states is finite exactly when all of them are (amax propagates
+        # NaN), and 0 * max is then +-0, else NaN (0 * inf = NaN): adding it marks exactly those returns
+        ret = ret + traj.abs().amax(dim=(0, -1)) * 0.0
         if member is None:
             ret = ret.mean(0)  # expectation over members; one diverged member makes the candidate NaN
         return ret

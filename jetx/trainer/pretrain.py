@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from jetx.errors import JetxError
-from jetx.trainer.dynamics import DynamicsConfig, DynamicsEnsemble, save_dynamics, sim_fingerprint
+from jetx.trainer.dynamics import ACTIVATIONS, DynamicsConfig, DynamicsEnsemble, save_dynamics, sim_fingerprint
 from jetx.trainer.state import ACTION_DIM, STATE_DIM, STATE_GROUPS
 
 
@@ -462,8 +462,12 @@ def pretrain_command(
     max_minutes: float | None = None,
     threads: int | None = 1,
     init: str | Path | None = None,
+    activation: str = "relu",
 ) -> str:
     """`jetx pretrain`: check the options, pretrain, and return a summary of the validation errors.
+
+    ``activation`` names the hidden nonlinearity (`dynamics.ACTIVATIONS`); see docs/pets.md for why
+    'silu' trains better than the authors' (and the shipped files') 'relu'.
 
     ``threads`` sets torch's intra-op threads (process-wide). The default 1 is deliberate: on this
     project's shared 2-core machines two OpenMP threads ran training 6-20x *slower* than one whenever
@@ -484,13 +488,15 @@ def pretrain_command(
         raise JetxError(f"--max-minutes must be > 0, got {max_minutes}")
     if data is not None and Path(data).suffix != ".npz":
         raise JetxError(f"--data must be a .npz file, got {data}")
+    if activation not in ACTIVATIONS:
+        raise JetxError(f"--activation must be one of {', '.join(ACTIVATIONS)}, got {activation!r}")
     if threads is not None:
         if threads < 1:
             raise JetxError(f"--threads must be >= 1, got {threads}")
         torch.set_num_threads(threads)
     cfg = TrainConfig(transitions=transitions, steps=steps, batch=batch, patience=patience, seed=seed,
                       max_seconds=None if max_minutes is None else 60.0 * max_minutes)
-    model_cfg = DynamicsConfig(probabilistic=not deterministic)
+    model_cfg = DynamicsConfig(probabilistic=not deterministic, activation=activation)
     model, meta = pretrain(task, out, cfg, model_cfg, data_path=data, init=init)
     from jetx.trainer.dynamics import default_weights_path
 

@@ -346,6 +346,57 @@ class RewardTree:
             node = torch.where(internal[node], nxt, node)
         return node.reshape(X.shape[:-1])
 
+    def _path_arrays(self, device: Any, dtype: Any) -> tuple:
+        """Tensors of the matrix form of the lookup (`_predict_torch`), cached per device and dtype.
+
+        For the K internal nodes: split feature [K] and threshold [K] (in ``dtype``); the path matrix
+        P [K, L] (+1 where leaf l's path goes left at the node, -1 where it goes right, 0 off its path),
+        each leaf's number of left turns [L], the leaves' positions 0..L-1 and rewards [L] (``dtype``).
+        """
+        import torch
+
+        key = ("path", str(device), str(dtype))
+        if key not in self._torch_cache:
+            internal = np.flatnonzero(self.feature >= 0)
+            row = {int(node): k for k, node in enumerate(internal)}
+            leaves = np.flatnonzero(self.feature < 0)
+            P = np.zeros((len(internal), len(leaves)), dtype=np.float32)
+            for j, leaf in enumerate(leaves):
+                nodes = self.path(int(leaf))
+                for parent, child in zip(nodes[:-1], nodes[1:]):
+                    P[row[parent], j] = 1.0 if self.left[parent] == child else -1.0
+            self._torch_cache[key] = (
+                torch.as_tensor(self.feature[internal], device=device),
+                torch.as_tensor(self.threshold[internal], dtype=dtype, device=device),
+                torch.as_tensor(P, device=device),
+                torch.as_tensor((P > 0).sum(0).astype(np.float32), device=device),
+                torch.arange(len(leaves), dtype=torch.float32, device=device),
+                torch.as_tensor(self.value[leaves], dtype=dtype, device=device),
+            )
+        return self._torch_cache[key]
+
+    # rows x internal nodes above which `predict` walks the tree level by level instead (memory)
+    _MATRIX_LOOKUP_MAX = 1 << 22
+
+    def _predict_torch(self, X: Any) -> Any:
+        """Rewards of torch rows [..., F] -> [...] without a loop over tree levels (the planner's path).
+
+        Every split is tested on every row at once, D = [x_f(k) < t_k] (NaN fails: goes right, as in
+        the walk), and a row is in leaf l exactly when D @ P[:, l] equals the leaf's number of left turns
+        (every left turn taken, no right turn violated): small integers, exact in float32. Exactly one
+        leaf matches, so the matching leaf's position is one more matmul, and its reward one lookup.
+        The same rewards as the level-by-level walk, in ~10 operations whatever the depth.
+        """
+        import torch
+
+        feat, thr, P, n_left, pos, value = self._path_arrays(X.device, X.dtype)
+        flat = X.reshape(-1, X.shape[-1])
+        if feat.shape[0] == 0:  # a single leaf
+            return value.expand(flat.shape[0]).reshape(X.shape[:-1]).clone()
+        hit = (flat.index_select(1, feat) < thr).to(torch.float32) @ P == n_left  # [rows, L]
+        leaf = (hit.to(torch.float32) @ pos).to(torch.int64)
+        return value[leaf].reshape(X.shape[:-1])
+
     def apply_nodes(self, X: Any) -> Any:
         """Node id of the leaf each row falls in: [..., F] -> [...] (numpy or torch, like X)."""
         if _is_torch(X):
@@ -361,10 +412,16 @@ class RewardTree:
 
     def predict(self, X: Any) -> Any:
         """Reward of each row: [..., F] -> [...] (numpy float64, or torch in X's dtype and device)."""
-        nodes = self.apply_nodes(X)
         if _is_torch(X):
-            return self._torch_arrays(X.device, X.dtype)[5][nodes]
-        return self.value[nodes]
+            if X.shape[-1] != len(self.feature_names):
+                raise JetxError(
+                    f"reward tree expects {len(self.feature_names)} features per row, got {X.shape[-1]}"
+                )
+            rows = X.numel() // max(X.shape[-1], 1)
+            if rows * (self.n_nodes + 1) <= self._MATRIX_LOOKUP_MAX:
+                return self._predict_torch(X)
+            return self._torch_arrays(X.device, X.dtype)[5][self._nodes_torch(X)]
+        return self.value[self.apply_nodes(X)]
 
     def returns(self, X: np.ndarray, traj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Predicted return (sum of rewards) of each trajectory: (sorted unique ids, returns)."""

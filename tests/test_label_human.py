@@ -8,7 +8,6 @@ cheap planner; the "people" answer through the same library calls the web page m
 from __future__ import annotations
 
 import json
-import os
 import signal
 import sqlite3
 import subprocess
@@ -24,20 +23,7 @@ from jetx.label.experts import compare_experts
 from jetx.trainer.online import TrainConfig, _prefs_after, resume
 from jetx.trainer.store import RunStore
 
-CHEAP = dict(planner_iterations=2, planner_candidates=8, planner_elites=2, reference_rollouts=2,
-             eval_trajectories=3)
-
-
-@pytest.fixture(scope="module")
-def cache_dir(tmp_path_factory):
-    d = tmp_path_factory.mktemp("jetx-cache")
-    old = os.environ.get("JETX_CACHE_DIR")
-    os.environ["JETX_CACHE_DIR"] = str(d)
-    yield d
-    if old is None:
-        os.environ.pop("JETX_CACHE_DIR", None)
-    else:
-        os.environ["JETX_CACHE_DIR"] = old
+from cheap_loop import CHEAP
 
 
 def answer_open(run, who: str, only: int | None = None, spent: float = 2.0, before: int | None = None) -> int:

@@ -28,21 +28,7 @@ from jetx.trainer.online import (
 from jetx.trainer.runs import content_digest, list_runs
 from jetx.trainer.store import RunStore
 
-CHEAP = dict(planner_iterations=2, planner_candidates=8, planner_elites=2, reference_rollouts=2,
-             eval_trajectories=3)
-
-
-@pytest.fixture(scope="module")
-def cache_dir(tmp_path_factory):
-    """A private reference-data cache for this module (built once, by the first run that needs it)."""
-    d = tmp_path_factory.mktemp("jetx-cache")
-    old = os.environ.get("JETX_CACHE_DIR")
-    os.environ["JETX_CACHE_DIR"] = str(d)
-    yield d
-    if old is None:
-        os.environ.pop("JETX_CACHE_DIR", None)
-    else:
-        os.environ["JETX_CACHE_DIR"] = old
+from cheap_loop import CHEAP
 
 
 def cheap(**kw) -> TrainConfig:

@@ -18,8 +18,8 @@ import time
 import numpy as np
 import torch
 
-from jetx.trainer.features import features
-from jetx.trainer.oracles import reward
+from jetx.trainer.flight.features import features
+from jetx.trainer.flight.oracles import reward
 
 
 def random_states(rng: np.random.Generator, n: int) -> np.ndarray:

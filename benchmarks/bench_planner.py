@@ -29,17 +29,17 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from jetx.trainer.agents import PetsAgent  # noqa: E402
-from jetx.trainer.dynamics import DynamicsEnsemble, default_weights_path, load_dynamics  # noqa: E402
-from jetx.trainer.features import FEATURE_NAMES, features, trajectory_features  # noqa: E402
-from jetx.trainer.planner import PlannerConfig  # noqa: E402
-from jetx.trainer.reward_models import OracleReward  # noqa: E402
-from jetx.trainer.reward_tree import RewardTree  # noqa: E402
+from jetx.trainer.pets.agent import PetsAgent  # noqa: E402
+from jetx.trainer.pets.dynamics import DynamicsEnsemble, default_weights_path, load_dynamics  # noqa: E402
+from jetx.trainer.flight.features import FEATURE_NAMES, features, trajectory_features  # noqa: E402
+from jetx.trainer.pets.planner import PlannerConfig  # noqa: E402
+from jetx.trainer.reward.models import OracleReward  # noqa: E402
+from jetx.trainer.reward.tree import RewardTree  # noqa: E402
 
 
 def start_states(task: str, n: int) -> np.ndarray:
     """Initial states of n seeded episodes of the task, plus a few random-policy steps for variety."""
-    from jetx.trainer.tasks import RandomPolicy, TaskEpisode
+    from jetx.trainer.flight.tasks import RandomPolicy, TaskEpisode
 
     out = []
     for i in range(n):

@@ -37,9 +37,9 @@ import gymnasium as gym
 import numpy as np
 
 import jetx  # noqa: F401  (registers the environments)
-from jetx.trainer.env_registry import ENV_IDS
-from jetx.trainer.sim import FRAMES_PER_STEP, EgoJet, InitialCondition
-from jetx.trainer.tasks import prefill_trim_table
+from jetx.trainer.flight.env_registry import ENV_IDS
+from jetx.trainer.flight.sim import FRAMES_PER_STEP, EgoJet, InitialCondition
+from jetx.trainer.flight.tasks import prefill_trim_table
 
 _IC_FIELDS = [f.name for f in dataclasses.fields(InitialCondition)]
 # CPU time of this thread: on a shared machine, other processes' load stretches wall-clock time by

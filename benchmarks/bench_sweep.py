@@ -51,7 +51,7 @@ TINY_PLANNER = "planner_horizon = 2\nplanner_iterations = 1\nplanner_candidates 
 
 def _dynamics(root: Path) -> str:
     """A [base] dynamics line: '' when every task has shipped weights, else untrained paper-size ones."""
-    from jetx.trainer.dynamics import DynamicsConfig, DynamicsEnsemble, default_weights_path, save_dynamics
+    from jetx.trainer.pets.dynamics import DynamicsConfig, DynamicsEnsemble, default_weights_path, save_dynamics
 
     if all(default_weights_path(t).exists() for t in ("chase", "follow")):
         return ""

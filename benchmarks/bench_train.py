@@ -40,9 +40,9 @@ def main() -> None:
     ap.add_argument("--run", help="keep the run in this folder (default: a temporary one, removed)")
     args = ap.parse_args()
 
-    from jetx.trainer.online import TrainConfig, reference_settings, train, with_overrides
-    from jetx.trainer.reference import load_reference
-    from jetx.trainer.train_ui import read_config_file
+    from jetx.trainer.loop.online import TrainConfig, reference_settings, train, with_overrides
+    from jetx.trainer.loop.orr_reference import load_reference
+    from jetx.trainer.commands.train import read_config_file
 
     episodes, prefs = (200, 1000) if args.full else (args.episodes, args.prefs)
     extra = read_config_file(args.config) if args.config else {}

@@ -1,7 +1,7 @@
 """Benchmark of one complete reward-tree update (return estimation, growth, pruning).
 
 A synthetic problem at the paper's scale (200 trajectories of 20-25 steps, 30 features, 1000
-preferences from the known reward -100 [alt < 50] - |dist - 20|, see jetx.trainer.tree_synth) is fitted
+preferences from the known reward -100 [alt < 50] - |dist - 20|, see jetx.trainer.reward.synth) is fitted
 with the 0-1 and the var criterion. Two kinds of random features:
 
 * ``walk`` (the headline): each trajectory is a random walk in feature space, so consecutive timesteps
@@ -39,7 +39,7 @@ def _rss_mb() -> float:
 
 
 def _fit(pr, split: str):
-    from jetx.trainer.tree_fit import TreeFitWarning, fit_reward_tree
+    from jetx.trainer.reward.fit import TreeFitWarning, fit_reward_tree
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", TreeFitWarning)
@@ -70,7 +70,7 @@ def main() -> None:
     args = parser.parse_args()
     runs = 3 if args.quick else args.runs
 
-    from jetx.trainer.tree_synth import synthetic_problem
+    from jetx.trainer.reward.synth import synthetic_problem
 
     rss_start = _rss_mb()
     results: dict = {}

@@ -6,7 +6,7 @@ Usage: python benchmarks/dynamics_errors.py [--tasks follow chase land] [--rando
 For each task: k-step open-loop rollouts (k = 1 and 10) of every member from every start step of
 (a) fresh uniform-random episodes (seeds disjoint from the pretraining data's) and (b) oracle-agent
 episodes saved by ``benchmarks/eval_agents.py --save-trajectories DIR`` (if DIR/<task>_oracle.npz exists),
-driven by the recorded actions. RMSE per `jetx.trainer.state.STATE_GROUPS` group in SI units (m, m/s,
+driven by the recorded actions. RMSE per `jetx.trainer.flight.state.STATE_GROUPS` group in SI units (m, m/s,
 m/s^2, rad/s, unit-vector components, N), averaged over members, beside the RMSE of predicting "no change"
 over the same k steps. Prints Markdown tables; last line one JSON object.
 """
@@ -22,9 +22,9 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from jetx.trainer.dynamics import load_dynamics  # noqa: E402
-from jetx.trainer.pretrain import Transitions, collect_random, prediction_errors  # noqa: E402
-from jetx.trainer.state import STATE_GROUPS  # noqa: E402
+from jetx.trainer.pets.dynamics import load_dynamics  # noqa: E402
+from jetx.trainer.pets.pretrain import Transitions, collect_random, prediction_errors  # noqa: E402
+from jetx.trainer.flight.state import STATE_GROUPS  # noqa: E402
 
 
 def table(task: str, source: str, errs: dict) -> str:

@@ -5,7 +5,7 @@ Usage: python benchmarks/eval_agents.py [--tasks follow chase land] [--episodes 
                                         [--save-trajectories DIR]
 
 Episode k of a task starts from the initial conditions of seed k (the same for every agent); each agent
-draws its randomness from that seed's policy stream (`jetx.trainer.policies.policy_rng`). Reported per
+draws its randomness from that seed's policy stream (`jetx.trainer.flight.policies.policy_rng`). Reported per
 task and agent: median / mean / IQR of the oracle return (these medians are the reference points of the
 paper's oracle regret ratio), how episodes ended, and task-specific checks:
 
@@ -32,12 +32,12 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from jetx.trainer.dynamics import load_dynamics  # noqa: E402
-from jetx.trainer.agents import make_policy  # noqa: E402
-from jetx.trainer.features import FEATURE_INDEX  # noqa: E402
-from jetx.trainer.planner import PlannerConfig  # noqa: E402
-from jetx.trainer.policies import policy_rng  # noqa: E402
-from jetx.trainer.tasks import fly_episode  # noqa: E402
+from jetx.trainer.pets.dynamics import load_dynamics  # noqa: E402
+from jetx.trainer.pets.agent import make_policy  # noqa: E402
+from jetx.trainer.flight.features import FEATURE_INDEX  # noqa: E402
+from jetx.trainer.pets.planner import PlannerConfig  # noqa: E402
+from jetx.trainer.flight.policies import policy_rng  # noqa: E402
+from jetx.trainer.flight.tasks import fly_episode  # noqa: E402
 
 F = FEATURE_INDEX
 
@@ -70,7 +70,7 @@ def evaluate(task: str, policy_name: str, episodes: int, cfg: PlannerConfig, sav
     """Fly `episodes` seeded episodes of `task` with the policy; returns the statistics.
 
     With `save_dir`, the flown states and actions go to SAVE_DIR/<task>_<policy>.npz (a
-    `jetx.trainer.pretrain.Transitions` file, e.g. for benchmarks/dynamics_errors.py).
+    `jetx.trainer.pets.pretrain.Transitions` file, e.g. for benchmarks/dynamics_errors.py).
     """
     dynamics = None if weights is None or policy_name == "random" else load_dynamics(task, weights.format(task=task))
     trajs, t0 = [], time.perf_counter()
@@ -81,7 +81,7 @@ def evaluate(task: str, policy_name: str, episodes: int, cfg: PlannerConfig, sav
         fallbacks += getattr(policy, "n_fallbacks", 0)
     secs = time.perf_counter() - t0
     if save_dir is not None:
-        from jetx.trainer.pretrain import Transitions
+        from jetx.trainer.pets.pretrain import Transitions
 
         Transitions.from_trajectories(trajs).save(save_dir / f"{task}_{policy_name}.npz")
     ret = np.array([t.oracle_return for t in trajs])

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from jetx.trainer.tabular import write_rows
-from jetx.trainer.tree_synth import true_reward
+from jetx.trainer.reward.tabular import write_rows
+from jetx.trainer.reward.synth import true_reward
 
 
 def main(out_dir: Path = Path(__file__).parent, seed: int = 4) -> None:

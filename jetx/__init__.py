@@ -8,6 +8,6 @@ __version__ = "0.1.0"
 
 # `import jetx` registers the Gymnasium environments jetx/Follow-v0, jetx/Chase-v0 and jetx/Land-v0
 # (only Gymnasium is imported here; the simulator loads when an environment is made).
-from jetx.trainer.env_registry import register_envs as _register_envs  # noqa: E402
+from jetx.trainer.flight.env_registry import register_envs as _register_envs  # noqa: E402
 
 _register_envs()

@@ -51,7 +51,7 @@ def fly_cmd(
                                             "features, oracle reward) to this CSV file."),
 ) -> None:
     """Fly one episode on JSBSim's F-16 and print a per-step table of key features and the oracle reward."""
-    from jetx.trainer.flight import fly_command
+    from jetx.trainer.commands.fly import fly_command
 
     fly_command(task, policy, seed, csv_file)
 
@@ -61,7 +61,7 @@ def demo_cmd(
     seed: int = typer.Option(0, "--seed", help="Seed of every episode, 0 <= seed < 2**32."),
 ) -> None:
     """Fly one random-policy episode of each task; one line each: steps, return, end reason, min altitude."""
-    from jetx.trainer.flight import demo_command
+    from jetx.trainer.commands.fly import demo_command
 
     demo_command(seed)
 
@@ -88,7 +88,7 @@ def fit_cmd(
                                             "(one expert's tree; needs the annotator column)."),
 ) -> None:
     """Fit a reward tree to trajectories and pairwise preferences; print a summary and the tree's rules."""
-    from jetx.trainer.tabular import fit_command
+    from jetx.trainer.reward.tabular import fit_command
 
     fit_command(trajectories, preferences, out, split, alpha, max_leaves, features, seed, sign, annotator)
 
@@ -103,7 +103,7 @@ def score_cmd(
                                   "of one per trajectory (traj, return)."),
 ) -> None:
     """Score trajectories with a reward tree: predicted return per trajectory, or reward per step."""
-    from jetx.trainer.tabular import score_command
+    from jetx.trainer.reward.tabular import score_command
 
     score_command(tree, trajectories, out, per_step)
 
@@ -138,7 +138,7 @@ def pretrain_cmd(
     ),
 ) -> None:
     """Pretrain the PETS dynamics ensemble of a task on uniform-random transitions."""
-    from jetx.trainer.pretrain import pretrain_command
+    from jetx.trainer.pets.pretrain import pretrain_command
 
     typer.echo(pretrain_command(task, transitions, steps, batch, out, data, deterministic, patience, seed,
                                 max_minutes, threads, init, activation))
@@ -172,7 +172,7 @@ def train_cmd(
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar or summary."),
 ) -> None:
     """Learn a reward model online from oracle preferences with a PETS agent (no options: a short demo)."""
-    from jetx.trainer.train_ui import train_command
+    from jetx.trainer.commands.train import train_command
 
     overrides = dict(task=task, model=model, episodes=episodes, prefs=prefs, seed=seed, beta=beta, gamma=gamma,
                      epsilon=epsilon, alpha=alpha, max_leaves=max_leaves, dynamics=dynamics, annotator=annotator)
@@ -188,7 +188,7 @@ def eval_cmd(
                                "the run's reference rollouts (same numbers, slower)."),
 ) -> None:
     """Oracle regret ratio of a run's final reward model: (oracle - model) / (oracle - random) medians."""
-    from jetx.trainer.train_ui import eval_command
+    from jetx.trainer.commands.train import eval_command
 
     eval_command(run, rollouts, as_json, fresh)
 
@@ -199,7 +199,7 @@ def runs_cmd(
     as_json: bool = typer.Option(False, "--json", help="One JSON object per run."),
 ) -> None:
     """List runs with their state: task, model, episodes and preferences done, status, last metrics."""
-    from jetx.trainer.train_ui import runs_command
+    from jetx.trainer.commands.train import runs_command
 
     runs_command(folder, as_json)
 

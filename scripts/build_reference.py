@@ -26,9 +26,9 @@ def main() -> None:
     ap.add_argument("--config", help="JSON file of TrainConfig settings (planner, counts)")
     args = ap.parse_args()
 
-    from jetx.trainer.online import TrainConfig, reference_settings, with_overrides
-    from jetx.trainer.reference import asset_path, build_reference
-    from jetx.trainer.train_ui import read_config_file
+    from jetx.trainer.loop.online import TrainConfig, reference_settings, with_overrides
+    from jetx.trainer.loop.orr_reference import asset_path, build_reference
+    from jetx.trainer.commands.train import read_config_file
 
     extra = read_config_file(args.config) if args.config else {}
     cfg = with_overrides(TrainConfig(), {**extra, "task": args.task})

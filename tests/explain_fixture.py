@@ -32,9 +32,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from jetx.trainer.reward_tree import LeafProvenance, RewardTree
-from jetx.trainer.store import RunStore
-from jetx.trainer.trajectory import Trajectory
+from jetx.trainer.reward.tree import LeafProvenance, RewardTree
+from jetx.trainer.loop.store import RunStore
+from jetx.trainer.flight.trajectory import Trajectory
 
 NAMES = ["alt", "dist", "speed"]
 G = {10: 8.0, 11: 12.0, 12: 2.5, 20: 6.0}

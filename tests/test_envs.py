@@ -13,9 +13,9 @@ from gymnasium.utils.env_checker import check_env
 
 import jetx  # noqa: F401  (registers the environments)
 from jetx.errors import JetxError
-from jetx.trainer.env_registry import ENV_IDS
-from jetx.trainer.features import FEATURE_NAMES, features
-from jetx.trainer.oracles import reward
+from jetx.trainer.flight.env_registry import ENV_IDS
+from jetx.trainer.flight.features import FEATURE_NAMES, features
+from jetx.trainer.flight.oracles import reward
 
 
 @pytest.mark.parametrize("task, env_id", sorted(ENV_IDS.items()))
@@ -88,7 +88,7 @@ def test_bad_action_and_step_before_reset_raise_jetx_error():
 
 def test_module_prefixed_id_works_without_importing_jetx_first():
     code = (
-        "import gymnasium as gym; e = gym.make('jetx.trainer.envs:jetx/Follow-v0'); o, _ = e.reset(seed=1); "
+        "import gymnasium as gym; e = gym.make('jetx.trainer.flight.envs:jetx/Follow-v0'); o, _ = e.reset(seed=1); "
         "print(o.shape)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
@@ -99,7 +99,7 @@ def test_module_prefixed_id_works_without_importing_jetx_first():
 def test_import_jetx_registers_without_loading_the_simulator():
     code = (
         "import sys, jetx, gymnasium as gym; "
-        "print('jetx/Chase-v0' in gym.registry, 'jsbsim' in sys.modules, 'jetx.trainer.tasks' in sys.modules)"
+        "print('jetx/Chase-v0' in gym.registry, 'jsbsim' in sys.modules, 'jetx.trainer.flight.tasks' in sys.modules)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr

@@ -21,7 +21,7 @@ from jetx.explain.counterfactual import reach_leaf
 from jetx.explain.graph import record
 from jetx.explain.render import id_ranges
 from jetx.explain.story import segments_of
-from jetx.trainer.reward_tree import RewardTree
+from jetx.trainer.reward.tree import RewardTree
 
 
 @pytest.fixture
@@ -403,7 +403,7 @@ def test_load_run_picks_the_update_and_its_preferences(tmp_path):
 
 
 def test_load_run_rejects_nn_and_empty_runs(tmp_path):
-    from jetx.trainer.store import RunStore
+    from jetx.trainer.loop.store import RunStore
 
     fx.build_run(tmp_path / "nn", nn=True)
     with pytest.raises(JetxError, match="'nn' model, which has no rules to explain"):
@@ -433,7 +433,7 @@ def test_tree_json_alone_supports_summary_and_leaf_traces(tmp_path):
 
 def test_explanations_of_a_tree_fitted_by_tree_fit():
     from jetx.explain.source import make_preferences, source_from_arrays
-    from jetx.trainer.tree_fit import fit_reward_tree
+    from jetx.trainer.reward.fit import fit_reward_tree
 
     rng = np.random.default_rng(3)
     n_traj, T = 30, 8
@@ -469,8 +469,8 @@ def test_explanations_of_a_tree_fitted_by_tree_fit():
 
 
 def test_run_update_before_any_preference(tmp_path):
-    from jetx.trainer.store import RunStore
-    from jetx.trainer.trajectory import Trajectory
+    from jetx.trainer.loop.store import RunStore
+    from jetx.trainer.flight.trajectory import Trajectory
 
     with RunStore.create(tmp_path / "run", {"task": "chase"}) as store:
         for i in (10, 11, 12):

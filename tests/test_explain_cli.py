@@ -150,7 +150,7 @@ def test_jetx_fit_output_is_explained_exactly(run_dir, capsys):
     assert exc.value.code in (0, None)
     capsys.readouterr()
     from jetx.explain import leaf_trace, load_source
-    from jetx.trainer.reward_tree import RewardTree
+    from jetx.trainer.reward.tree import RewardTree
 
     n = RewardTree.load("fitted.json").n_leaves
     for leaf in range(1, n + 1):

@@ -13,9 +13,9 @@ import pytest
 import torch
 
 from jetx.errors import JetxError
-from jetx.trainer import state as st
-from jetx.trainer.features import FEATURE_INDEX, FEATURE_NAMES, FEATURE_UNITS, attitude, features
-from jetx.trainer.oracles import LENGTH_UNIT_M as L
+from jetx.trainer.flight import state as st
+from jetx.trainer.flight.features import FEATURE_INDEX, FEATURE_NAMES, FEATURE_UNITS, attitude, features
+from jetx.trainer.flight.oracles import LENGTH_UNIT_M as L
 
 G = 9.81
 S3 = math.sqrt(3.0)
@@ -446,7 +446,7 @@ def degenerate_states(rng: np.random.Generator) -> list[np.ndarray]:
 
 
 def test_single_transition_fast_path_equals_the_array_code(pairs, monkeypatch):
-    import jetx.trainer.features as feature_module
+    import jetx.trainer.flight.features as feature_module
 
     calls = []
     fast = feature_module._features_one
@@ -467,7 +467,7 @@ def test_single_transition_fast_path_equals_the_array_code(pairs, monkeypatch):
 
 
 def test_single_transition_fast_path_is_only_for_float64_numpy(pairs, monkeypatch):
-    import jetx.trainer.features as feature_module
+    import jetx.trainer.flight.features as feature_module
 
     def boom(a, b):
         raise AssertionError("fast path used")
@@ -486,7 +486,7 @@ def test_single_transition_fast_path_is_only_for_float64_numpy(pairs, monkeypatc
 
 
 def test_trajectory_features_equal_the_pairwise_features(pairs):
-    from jetx.trainer.features import trajectory_features
+    from jetx.trainer.flight.features import trajectory_features
 
     s0, _ = pairs
     traj = s0[:231].reshape(11, 21, 37)  # 11 time steps of 21 sequences
@@ -514,7 +514,7 @@ def test_trajectory_features_equal_the_pairwise_features(pairs):
 def test_trajectory_features_of_degenerate_states_match_numpy():
     # zero, huge, tiny, vertical and parallel axes: the torch path keeps the numpy code's arithmetic
     # (no fused multiply-adds), so even ill-conditioned angles agree
-    from jetx.trainer.features import trajectory_features
+    from jetx.trainer.flight.features import trajectory_features
 
     deg = np.stack(degenerate_states(np.random.default_rng(5)))
     traj = np.stack([deg, deg[::-1], np.roll(deg, 3, axis=0)])  # [3 time steps, n, 37]

@@ -16,9 +16,9 @@ from jetx.errors import JetxError
 from jetx.label import answers as A
 from jetx.label.human import HumanAnnotator
 from jetx.label.queue import Request, pair_key
-from jetx.trainer.annotators import BatchAnnotator, Label, ask
-from jetx.trainer.store import RunStore
-from jetx.trainer.trajectory import Trajectory
+from jetx.trainer.loop.annotators import BatchAnnotator, Label, ask
+from jetx.trainer.loop.store import RunStore
+from jetx.trainer.flight.trajectory import Trajectory
 
 
 def make_traj(rng: np.random.Generator, T: int = 4) -> Trajectory:

@@ -14,9 +14,9 @@ from jetx.errors import JetxError
 from jetx.label.experts import (
     compare_experts, consistency, experts_html, fit_temperature, format_report, verdict, verdicts,
 )
-from jetx.trainer.features import FEATURE_INDEX, FEATURE_NAMES
-from jetx.trainer.store import RunStore
-from jetx.trainer.trajectory import Trajectory
+from jetx.trainer.flight.features import FEATURE_INDEX, FEATURE_NAMES
+from jetx.trainer.loop.store import RunStore
+from jetx.trainer.flight.trajectory import Trajectory
 
 # Five trajectories that differ only in altitude (10 k for trajectory k), so each expert's tree can split
 # on nothing else.
@@ -135,7 +135,7 @@ def write_csvs(tmp_path):
 
 
 def test_fit_annotator_learns_one_experts_tree(tmp_path, capsys):
-    from jetx.trainer.reward_tree import RewardTree
+    from jetx.trainer.reward.tree import RewardTree
 
     traj, prefs, only_alice = write_csvs(tmp_path)
     run_cli(["fit", "--trajectories", str(traj), "--preferences", str(prefs), "--annotator", "alice",
@@ -159,7 +159,7 @@ def test_fit_annotator_learns_one_experts_tree(tmp_path, capsys):
 
 
 def test_report_gets_an_experts_section(two_experts, tmp_path):
-    from jetx.trainer.reward_tree import RewardTree
+    from jetx.trainer.reward.tree import RewardTree
     from jetx.viz.report import build_report
 
     with RunStore.open(two_experts, readonly=False) as store:  # reports need a reward-model update

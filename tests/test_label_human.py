@@ -20,8 +20,8 @@ import pytest
 
 from jetx.label import answers as A
 from jetx.label.experts import compare_experts
-from jetx.trainer.online import TrainConfig, _prefs_after, resume
-from jetx.trainer.store import RunStore
+from jetx.trainer.loop.online import TrainConfig, _prefs_after, resume
+from jetx.trainer.loop.store import RunStore
 
 from cheap_loop import CHEAP
 
@@ -49,7 +49,7 @@ def answer_open(run, who: str, only: int | None = None, spent: float = 2.0, befo
 def test_loop_waits_for_its_expert_and_resumes_after_a_kill_without_losing_answers(cache_dir, tmp_path):
     run = tmp_path / "alice-chase"
     cfg = TrainConfig(**CHEAP, task="chase", model="tree", episodes=4, prefs=5, seed=3, annotator="alice")
-    code = ("import json, sys; from jetx.trainer.online import TrainConfig, train; "
+    code = ("import json, sys; from jetx.trainer.loop.online import TrainConfig, train; "
             "train(TrainConfig(**json.loads(sys.argv[1])), sys.argv[2])")
     log = open(tmp_path / "train.log", "w")
     proc = subprocess.Popen([sys.executable, "-c", code, json.dumps(cfg.to_dict()), str(run)], stdout=log,
@@ -110,7 +110,7 @@ def test_loop_waits_for_its_expert_and_resumes_after_a_kill_without_losing_answe
 
 
 def test_any_human_may_answer_and_the_first_answer_counts(cache_dir, tmp_path):
-    from jetx.trainer.online import train
+    from jetx.trainer.loop.online import train
 
     run = tmp_path / "crowd"
     cfg = TrainConfig(**CHEAP, task="chase", model="tree", episodes=3, prefs=3, seed=5, annotator="human")

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from jetx.trainer import metrics as M
+from jetx.trainer.loop import metrics as M
 
 
 def test_returns_by_id_sums_each_trajectory():

@@ -6,7 +6,7 @@ import torch
 from scipy.stats import kendalltau
 
 from jetx.errors import JetxError
-from jetx.trainer.nn_reward import NNConfig, NNRewardModel
+from jetx.trainer.reward.nn import NNConfig, NNRewardModel
 
 F = 6
 NAMES = [f"f{i}" for i in range(F)]

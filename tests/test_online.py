@@ -22,11 +22,11 @@ import pytest
 
 from jetx.cli import main
 from jetx.errors import JetxError
-from jetx.trainer.online import (
+from jetx.trainer.loop.online import (
     TrainConfig, _prefs_after, episode_streams, n_new_prefs, prefs_target, resume, train,
 )
-from jetx.trainer.runs import content_digest, list_runs
-from jetx.trainer.store import RunStore
+from jetx.trainer.loop.runs import content_digest, list_runs
+from jetx.trainer.loop.store import RunStore
 
 from cheap_loop import CHEAP
 

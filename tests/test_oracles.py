@@ -9,9 +9,9 @@ import pytest
 import torch
 
 from jetx.errors import JetxError
-from jetx.trainer.annotators import Annotator
-from jetx.trainer.features import FEATURE_INDEX, FEATURE_NAMES
-from jetx.trainer.oracles import (
+from jetx.trainer.loop.annotators import Annotator
+from jetx.trainer.flight.features import FEATURE_INDEX, FEATURE_NAMES
+from jetx.trainer.flight.oracles import (
     LENGTH_UNIT_M,
     ORACLE_FEATURES,
     PreferenceOracle,
@@ -21,8 +21,8 @@ from jetx.trainer.oracles import (
     preference_probability,
     reward,
 )
-from jetx.trainer.reward_models import OracleReward, RewardModel
-from jetx.trainer.trajectory import Trajectory
+from jetx.trainer.reward.models import OracleReward, RewardModel
+from jetx.trainer.flight.trajectory import Trajectory
 
 
 def fvec(**values: float) -> np.ndarray:

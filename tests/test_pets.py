@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from jetx.errors import JetxError
-from jetx.trainer.dynamics import (
+from jetx.trainer.pets.dynamics import (
     DynamicsConfig,
     DynamicsEnsemble,
     default_weights_path,
@@ -21,9 +21,9 @@ from jetx.trainer.dynamics import (
     read_weights_file,
     save_dynamics,
 )
-from jetx.trainer.planner import CEMPlanner, ModelObjective, PlannerConfig, truncated_normal
-from jetx.trainer.pretrain import TrainConfig, Transitions, split_episodes, train_ensemble
-from jetx.trainer.state import EJ_FWD, EJ_UP, RJ_FWD, RJ_UP, STATE_DIM
+from jetx.trainer.pets.planner import CEMPlanner, ModelObjective, PlannerConfig, truncated_normal
+from jetx.trainer.pets.pretrain import TrainConfig, Transitions, split_episodes, train_ensemble
+from jetx.trainer.flight.state import EJ_FWD, EJ_UP, RJ_FWD, RJ_UP, STATE_DIM
 
 TINY = DynamicsConfig(n_members=3, hidden=16, n_hidden_layers=2)
 
@@ -171,7 +171,7 @@ def test_rollout_matches_stepping(trained_tiny, member, activation, bounded):
 
 def test_rollout_without_the_fused_relu_op(trained_tiny, monkeypatch):
     # torch builds without torch._addmm_activation take addmm then relu_: the same states
-    import jetx.trainer.dynamics as dynamics_module
+    import jetx.trainer.pets.dynamics as dynamics_module
 
     model, _, val, _ = trained_tiny
     s0 = torch.as_tensor(val.states[2])
@@ -389,8 +389,8 @@ def test_diverging_ensemble_falls_back_through_the_rollout_path(trained_tiny):
 def test_trajectory_reward_path_gives_the_pairwise_returns(trained_tiny, propagation):
     # the agent scores time-major trajectories with trajectory_features; the pairwise reward_fn (the
     # public objective without it) must give the same returns
-    from jetx.trainer.agents import PetsAgent
-    from jetx.trainer.reward_models import OracleReward
+    from jetx.trainer.pets.agent import PetsAgent
+    from jetx.trainer.reward.models import OracleReward
 
     model, _, val, _ = trained_tiny
     cfg = PlannerConfig(propagation=propagation, discount=0.9)
@@ -436,8 +436,8 @@ def test_planner_statistics_match_the_definitions():
 
 @pytest.mark.parametrize("propagation", ["ts1", "all"])
 def test_agent_shapes_dtypes_and_bounds(trained_tiny, propagation):
-    from jetx.trainer.agents import PetsAgent
-    from jetx.trainer.reward_models import OracleReward
+    from jetx.trainer.pets.agent import PetsAgent
+    from jetx.trainer.reward.models import OracleReward
 
     model, _, val, _ = trained_tiny
     agent = PetsAgent(model, OracleReward("chase"), np.random.default_rng(0), PlannerConfig(propagation=propagation))
@@ -458,8 +458,8 @@ def test_agent_shapes_dtypes_and_bounds(trained_tiny, propagation):
 
 
 def test_seeded_planning_is_reproducible(trained_tiny):
-    from jetx.trainer.agents import PetsAgent
-    from jetx.trainer.reward_models import OracleReward
+    from jetx.trainer.pets.agent import PetsAgent
+    from jetx.trainer.reward.models import OracleReward
 
     model, _, val, _ = trained_tiny
 
@@ -473,7 +473,7 @@ def test_seeded_planning_is_reproducible(trained_tiny):
 
 
 def test_agent_rejects_a_reward_model_with_other_features(trained_tiny):
-    from jetx.trainer.agents import PetsAgent
+    from jetx.trainer.pets.agent import PetsAgent
 
     class Partial:
         feature_names = ["dist", "alt"]
@@ -486,7 +486,7 @@ def test_agent_rejects_a_reward_model_with_other_features(trained_tiny):
 
 
 def test_make_policy_errors():
-    from jetx.trainer.agents import make_policy
+    from jetx.trainer.pets.agent import make_policy
 
     with pytest.raises(JetxError, match="unknown policy"):
         make_policy("greedy", "chase", np.random.default_rng(0))
@@ -500,7 +500,7 @@ def test_make_policy_errors():
 
 
 def test_pretrain_on_given_data_writes_a_loadable_file_with_errors(tmp_path):
-    from jetx.trainer.pretrain import pretrain
+    from jetx.trainer.pets.pretrain import pretrain
 
     data = _synthetic_transitions(n_episodes=12)
     out = tmp_path / "dyn.pt"
@@ -510,7 +510,7 @@ def test_pretrain_on_given_data_writes_a_loadable_file_with_errors(tmp_path):
     assert loaded.meta["steps_done"] == 60 and loaded.meta["stop_reason"] == "steps"
     errs = meta["errors_random"]
     assert set(errs) == {"1", "10"} and errs["10"]["n"] > 0
-    from jetx.trainer.state import STATE_GROUPS
+    from jetx.trainer.flight.state import STATE_GROUPS
 
     assert set(errs["1"]["model"]) == set(STATE_GROUPS)
     assert all(math.isfinite(v) for v in errs["1"]["model"].values())
@@ -546,14 +546,14 @@ def test_training_stops_on_a_plateau():
     ],
 )
 def test_pretrain_command_rejects_bad_options(kwargs, message):
-    from jetx.trainer.pretrain import pretrain_command
+    from jetx.trainer.pets.pretrain import pretrain_command
 
     with pytest.raises(JetxError, match=message):
         pretrain_command(**kwargs)
 
 
 def test_transitions_skip_the_absorbing_failure_padding():
-    from jetx.trainer.trajectory import Trajectory
+    from jetx.trainer.flight.trajectory import Trajectory
 
     rng = np.random.default_rng(0)
     S = _plausible_states(rng, 4)

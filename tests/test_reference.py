@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from jetx.errors import JetxError
-from jetx.trainer.reference import NoisyPolicy, ReferenceData, ReferenceSettings, cache_path
+from jetx.trainer.loop.orr_reference import NoisyPolicy, ReferenceData, ReferenceSettings, cache_path
 
 
 def sample(settings: ReferenceSettings) -> ReferenceData:
@@ -71,7 +71,7 @@ def test_noisy_policy_perturbs_and_clips():
 
 
 def test_larger_data_serves_smaller_requests_by_prefix():
-    from jetx.trainer.reference import evalset_noise, serves, subset
+    from jetx.trainer.loop.orr_reference import evalset_noise, serves, subset
 
     big = ReferenceSettings("chase", rollouts=3, eval_trajectories=3, planner={"iterations": 2})
     small = ReferenceSettings("chase", rollouts=2, eval_trajectories=2, planner={"iterations": 2})

@@ -7,8 +7,8 @@ import pytest
 import torch
 
 from jetx.errors import JetxError
-from jetx.trainer.reward_tree import LeafProvenance, RewardTree
-from jetx.trainer.tree_export import export_text
+from jetx.trainer.reward.tree import LeafProvenance, RewardTree
+from jetx.trainer.reward.export import export_text
 
 NAMES = ["dist", "alt"]
 

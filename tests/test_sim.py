@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from jetx.errors import JetxError
-from jetx.trainer import sim
-from jetx.trainer.sim import (
+from jetx.trainer.flight import sim
+from jetx.trainer.flight.sim import (
     FDM_DT_S,
     EgoJet,
     InitialCondition,
@@ -19,7 +19,7 @@ from jetx.trainer.sim import (
     local_to_latlon,
     trim_point,
 )
-from jetx.trainer.state import EJ_ACC, EJ_FWD, EJ_POS, EJ_THRUST, EJ_UP, EJ_VEL
+from jetx.trainer.flight.state import EJ_ACC, EJ_FWD, EJ_POS, EJ_THRUST, EJ_UP, EJ_VEL
 
 CRUISE = InitialCondition(x=0.0, y=0.0, height=3000.0, airspeed=230.0, heading=0.0)
 

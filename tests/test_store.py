@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from jetx.errors import JetxError
-from jetx.trainer.reward_tree import RewardTree
-from jetx.trainer.store import RunStore
-from jetx.trainer.trajectory import Trajectory
+from jetx.trainer.reward.tree import RewardTree
+from jetx.trainer.loop.store import RunStore
+from jetx.trainer.flight.trajectory import Trajectory
 
 
 def make_traj(rng: np.random.Generator, T: int = 5) -> Trajectory:

@@ -26,10 +26,10 @@ from jetx.sweep import aggregate as agg
 from jetx.sweep.runner import MANIFEST, MANIFEST_FORMAT, MANIFEST_VERSION, SweepView, run_sweep, run_state
 from jetx.sweep.spec import load_spec, parse_spec
 from jetx.sweep.worker import calibrate_error_rate, eval_returns
-from jetx.trainer.online import TrainConfig
-from jetx.trainer.oracles import discounted_return, expected_error_rate
-from jetx.trainer.store import RunStore
-from jetx.trainer.trajectory import Trajectory
+from jetx.trainer.loop.online import TrainConfig
+from jetx.trainer.flight.oracles import discounted_return, expected_error_rate
+from jetx.trainer.loop.store import RunStore
+from jetx.trainer.flight.trajectory import Trajectory
 
 TINY_SPEC = """
 [sweep]
@@ -350,7 +350,7 @@ def test_eta_follows_the_episode_rate():
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     """A spec of 2 tasks x 2 models x 2 seeds over tiny dynamics, and a private reference cache."""
-    from jetx.trainer.dynamics import DynamicsConfig, DynamicsEnsemble, save_dynamics
+    from jetx.trainer.pets.dynamics import DynamicsConfig, DynamicsEnsemble, save_dynamics
 
     root = tmp_path_factory.mktemp("sweep")
     for task in ("chase", "follow"):
@@ -369,8 +369,8 @@ def tiny(tmp_path_factory):
 
 def _fingerprint(run_dir: Path) -> dict:
     """Everything a run produced that must not depend on how it was scheduled (no timings)."""
-    from jetx.trainer.evaluate import stored_evaluation
-    from jetx.trainer.runs import content_digest
+    from jetx.trainer.loop.evaluate import stored_evaluation
+    from jetx.trainer.loop.runs import content_digest
 
     with RunStore.open(run_dir) as store:
         ev = stored_evaluation(store)
@@ -399,7 +399,7 @@ def test_tiny_sweep_killed_resumed_and_identical_on_another_backend(tiny):
     states = {n: run_state(out / "runs" / n, 1)[0] for n in names}
     finished_before = sorted(n for n, s in states.items() if s == "finished")
     assert 2 <= len(finished_before) < len(names)
-    from jetx.trainer.online import RunLock
+    from jetx.trainer.loop.online import RunLock
 
     # the workers died with the sweep (no orphan keeps training)
     assert not any(RunLock.held(out / "runs" / n) for n in names)

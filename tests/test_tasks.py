@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 from jetx.errors import JetxError
-from jetx.trainer import tasks
-from jetx.trainer.features import FEATURE_NAMES
-from jetx.trainer.oracles import CHASE_SAFE_ALT, reward
-from jetx.trainer.policies import RandomPolicy, make_policy, policy_rng
-from jetx.trainer.sim import InitialCondition
-from jetx.trainer.state import RJ_FWD, RJ_POS, RJ_VEL, STATE_DIM, state_names
-from jetx.trainer.tasks import (
+from jetx.trainer.flight import tasks
+from jetx.trainer.flight.features import FEATURE_NAMES
+from jetx.trainer.flight.oracles import CHASE_SAFE_ALT, reward
+from jetx.trainer.flight.policies import RandomPolicy, make_policy, policy_rng
+from jetx.trainer.flight.sim import InitialCondition
+from jetx.trainer.flight.state import RJ_FWD, RJ_POS, RJ_VEL, STATE_DIM, state_names
+from jetx.trainer.flight.tasks import (
     END_REASONS,
     FAILURE_REASONS,
     MAX_STEPS,
@@ -24,7 +24,7 @@ from jetx.trainer.tasks import (
     chase_reference,
     fly_episode,
 )
-from jetx.trainer.units import LENGTH_UNIT_M
+from jetx.trainer.flight.units import LENGTH_UNIT_M
 
 
 # Columns of an RJ table row [18] (tasks.chase_reference, TaskEpisode.rj_table).

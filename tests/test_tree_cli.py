@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from jetx.cli import main
-from jetx.trainer.reward_tree import RewardTree
+from jetx.trainer.reward.tree import RewardTree
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE_T = ROOT / "examples" / "tiny_trajectories.csv"

@@ -1,4 +1,4 @@
-"""Reward-tree induction (jetx.trainer.tree_fit): exactness of the fast searches against brute force,
+"""Reward-tree induction (jetx.trainer.reward.fit): exactness of the fast searches against brute force,
 recovery of a known reward, pruning, determinism, serialisation and numpy/torch agreement."""
 
 from __future__ import annotations
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from jetx.errors import JetxError
-from jetx.trainer.reward_tree import RewardTree
-from jetx.trainer.tree_fit import TreeFitWarning, TreeGrower, fit_reward_tree
+from jetx.trainer.reward.tree import RewardTree
+from jetx.trainer.reward.fit import TreeFitWarning, TreeGrower, fit_reward_tree
 
 # -------------------------------------------------------------------------------------------------
 # brute force: rebuild every candidate tree and recompute its loss from scratch
@@ -176,7 +176,7 @@ def test_fast_search_matches_brute_force_at_moderate_scale() -> None:
 
 @pytest.fixture(scope="module")
 def paper_problem():
-    from jetx.trainer.tree_synth import synthetic_problem
+    from jetx.trainer.reward.synth import synthetic_problem
 
     return synthetic_problem(n_traj=200, n_prefs=1000, n_feat=30, seed=0)
 

@@ -11,8 +11,8 @@ import pytest
 
 from jetx.cli import main
 from jetx.errors import JetxError
-from jetx.trainer.features import FEATURE_NAMES
-from jetx.trainer.reward_tree import RewardTree
+from jetx.trainer.flight.features import FEATURE_NAMES
+from jetx.trainer.reward.tree import RewardTree
 from jetx.viz.colors import RewardScale, format_number, reward_text, threshold_labels
 from jetx.viz.trees import collapsed_reward, diagram, feature_subtree, render_tree, tree_graph
 from viz_runs import chase_tree, make_run
@@ -27,7 +27,7 @@ def run(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def tree(run):
-    from jetx.trainer.store import RunStore
+    from jetx.trainer.loop.store import RunStore
 
     with RunStore.open(run) as store:
         return store.reward_tree()

@@ -12,11 +12,11 @@ from pathlib import Path
 
 import numpy as np
 
-from jetx.trainer.features import FEATURE_NAMES
-from jetx.trainer.oracles import reward
-from jetx.trainer.reward_tree import LeafProvenance, RewardTree
-from jetx.trainer.store import RunStore
-from jetx.trainer.trajectory import Trajectory
+from jetx.trainer.flight.features import FEATURE_NAMES
+from jetx.trainer.flight.oracles import reward
+from jetx.trainer.reward.tree import LeafProvenance, RewardTree
+from jetx.trainer.loop.store import RunStore
+from jetx.trainer.flight.trajectory import Trajectory
 
 F = {n: i for i, n in enumerate(FEATURE_NAMES)}
 

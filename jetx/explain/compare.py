@@ -24,7 +24,7 @@ import numpy as np
 
 from jetx.explain.render import markdown_table, signed, text_table
 from jetx.explain.source import ExplainSource
-from jetx.trainer.reward_tree import Condition
+from jetx.trainer.reward.tree import Condition
 
 MAX_ROWS = 20  # preferences listed in text/Markdown (JSON lists all)
 MAX_SALIENT = 5

@@ -25,7 +25,7 @@ import numpy as np
 from jetx.errors import JetxError
 from jetx.explain.render import signed
 from jetx.explain.source import ExplainSource
-from jetx.trainer.reward_tree import Condition, format_threshold
+from jetx.trainer.reward.tree import Condition, format_threshold
 
 MAX_CHANGES = 2
 MAX_OPTIONS = 3
@@ -277,8 +277,8 @@ def explain_step(
 
 def _length_features(names: list[str]) -> dict[str, float]:
     """Metres per unit of each length feature, when the tree uses jetx's own feature set."""
-    from jetx.trainer.features import FEATURE_NAMES, FEATURE_UNITS
-    from jetx.trainer.units import LENGTH_UNIT_M
+    from jetx.trainer.flight.features import FEATURE_NAMES, FEATURE_UNITS
+    from jetx.trainer.flight.units import LENGTH_UNIT_M
 
     if list(names) != list(FEATURE_NAMES):
         return {}

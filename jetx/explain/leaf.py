@@ -19,7 +19,7 @@ from typing import Any
 from jetx.explain.graph import preference_graph, record
 from jetx.explain.render import markdown_table, pct, signed, text_table
 from jetx.explain.source import ExplainSource
-from jetx.trainer.reward_tree import Condition
+from jetx.trainer.reward.tree import Condition
 
 # A leaf is flagged fragile when its reward rests on one trajectory or on fewer timesteps than this:
 # its reward is then one trajectory's g / T, however few preferences that g came from.

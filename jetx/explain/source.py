@@ -11,9 +11,9 @@ Which data belong to a tree: the tree's leaf provenance names the trajectories i
 stories and counterfactuals work on any trajectory in `X` (a tree scores flights it never saw). For a run
 update, the preferences are those given up to that update's episode.
 
-Where g comes from, in order: `fit_info["return_estimation"]` (written by `jetx.trainer.tree_fit`), the
+Where g comes from, in order: `fit_info["return_estimation"]` (written by `jetx.trainer.reward.fit`), the
 leaf provenance (the same g, for every trajectory visiting some leaf), or a fresh return estimation with
-`jetx.trainer.tree_fit.estimate_returns` on the preferences (same seed and sign as the fit when
+`jetx.trainer.reward.fit.estimate_returns` on the preferences (same seed and sign as the fit when
 `fit_info` records them). `g_origin` and `notes` say which was used.
 """
 
@@ -28,8 +28,8 @@ import numpy as np
 
 from jetx.errors import JetxError
 from jetx.explain.render import id_ranges
-from jetx.trainer.reward_tree import RewardTree
-from jetx.trainer.store import Preferences, RunStore
+from jetx.trainer.reward.tree import RewardTree
+from jetx.trainer.loop.store import Preferences, RunStore
 
 G_ORIGINS = ("fit_info", "provenance", "recomputed", "given", "none")  # "given": passed to source_from_arrays
 
@@ -224,7 +224,7 @@ class ExplainSource:
 
 
 def g_from_fit_info(fit_info: dict[str, Any]) -> dict[int, float] | None:
-    """g per trajectory as written by `jetx.trainer.tree_fit` (`return_estimation.traj` and `.g`)."""
+    """g per trajectory as written by `jetx.trainer.reward.fit` (`return_estimation.traj` and `.g`)."""
     est = fit_info.get("return_estimation")
     if isinstance(est, dict):
         ids, g = est.get("traj"), est.get("g")
@@ -248,11 +248,11 @@ def recompute_g(
     """Run the fitting module's return estimation on the preferences (None when impossible).
 
     Uses the seed and sign recorded in fit_info when present (the fit is deterministic given them), so a
-    tree fitted by `jetx.trainer.tree_fit` gets back the g it was fitted with.
+    tree fitted by `jetx.trainer.reward.fit` gets back the g it was fitted with.
     """
     if len(prefs) == 0:
         return None
-    from jetx.trainer.tree_fit import estimate_returns
+    from jetx.trainer.reward.fit import estimate_returns
 
     ids = np.unique(np.concatenate([prefs.a, prefs.b]))
     if any(int(i) not in lengths or lengths[int(i)] == 0 for i in ids):
@@ -278,7 +278,7 @@ def _resolve_g(tree: RewardTree, prefs: Preferences, lengths: dict[int, int]) ->
     g = recompute_g(tree, prefs, lengths)
     if g is not None:
         note = ("g is neither in the tree's fit_info nor in its provenance; recomputed by return estimation "
-                "(jetx.trainer.tree_fit.estimate_returns) on the preferences")
+                "(jetx.trainer.reward.fit.estimate_returns) on the preferences")
         if tree.fit_info.get("seed") is None:
             note += " from seed 0 (the fit's seed is not recorded, so g may differ slightly from the fit's)"
         return g, "recomputed", [note]
@@ -411,14 +411,14 @@ def load_files(
 ) -> ExplainSource:
     """A tree JSON written by `jetx fit`, with the trajectories and preferences files it was fitted on.
 
-    Files are read by `jetx.trainer.tabular` (CSV or Parquet, its formats and one-line errors). The tree's
+    Files are read by `jetx.trainer.reward.tabular` (CSV or Parquet, its formats and one-line errors). The tree's
     feature names pick the feature columns, so other columns are ignored; a numeric `oracle_reward`
     column, or `task` when the columns are jetx's own 30 features, provides oracle rewards. Files not
     given are taken from the tree's `fit_info["inputs"]` (what `jetx fit` records) when they still exist,
     as given or next to the tree JSON. Without any files the tree's leaf provenance still supports the
     summary and leaf traces.
     """
-    from jetx.trainer import tabular
+    from jetx.trainer.reward import tabular
 
     tree = RewardTree.load(str(tree_path))
     notes: list[str] = []
@@ -475,8 +475,8 @@ def _recorded_input(tree: RewardTree, kind: str, tree_path: Path, notes: list[st
 
 def _oracle_from_task(task: str, names: Sequence[str], X: np.ndarray) -> np.ndarray | None:
     """Per-step oracle rewards when the columns are jetx's own features (else None)."""
-    from jetx.trainer.features import FEATURE_NAMES
-    from jetx.trainer.oracles import reward
+    from jetx.trainer.flight.features import FEATURE_NAMES
+    from jetx.trainer.flight.oracles import reward
 
     if list(names) != list(FEATURE_NAMES):
         return None
@@ -492,7 +492,7 @@ def load_source(
 ) -> ExplainSource:
     """A run folder (or its run.sqlite) or a tree JSON file, as `jetx explain TARGET` takes it."""
     if task is not None:
-        from jetx.trainer.oracles import ORACLE_TASKS
+        from jetx.trainer.flight.oracles import ORACLE_TASKS
 
         if task not in ORACLE_TASKS:
             raise JetxError(f"unknown task {task!r}; tasks are: {', '.join(ORACLE_TASKS)}")

@@ -30,7 +30,7 @@ import numpy as np
 
 from jetx.explain.render import markdown_table, signed, step_range
 from jetx.explain.source import ExplainSource
-from jetx.trainer.reward_tree import Condition
+from jetx.trainer.reward.tree import Condition
 
 INDENT = "  "
 

@@ -1,6 +1,6 @@
 """Tree-level summary: the rules, which features they use and how much data each rule separates.
 
-Shown beside the features the task's oracle uses (`jetx.trainer.oracles.ORACLE_FEATURES`) when the task is
+Shown beside the features the task's oracle uses (`jetx.trainer.flight.oracles.ORACLE_FEATURES`) when the task is
 known, so agreement (features both use) and possible causal confusion (features only the tree uses, paper
 section "Tree Structure Analysis" (a)) read at a glance. Timestep counts are training timesteps (the leaf
 provenance): a split's count is the number reaching its node, divided into left | right.
@@ -15,8 +15,8 @@ import numpy as np
 
 from jetx.explain.leaf import fragility
 from jetx.explain.source import ExplainSource
-from jetx.trainer.reward_tree import format_threshold
-from jetx.trainer.tree_export import export_text
+from jetx.trainer.reward.tree import format_threshold
+from jetx.trainer.reward.export import export_text
 
 
 @dataclass
@@ -181,7 +181,7 @@ def node_step_counts(source: ExplainSource) -> np.ndarray:
 def _oracle_features(task: str | None) -> list[str] | None:
     if task is None:
         return None
-    from jetx.trainer.oracles import ORACLE_FEATURES
+    from jetx.trainer.flight.oracles import ORACLE_FEATURES
 
     feats = ORACLE_FEATURES.get(task)
     return None if feats is None else list(feats)

@@ -6,7 +6,7 @@ pair is checked against the annotator's earlier answers in *either* order, so a 
 tab or a second session never stores a pair twice; the store's UNIQUE (a, b, annotator) backs that up.
 
 Ordinary answers go straight into the ``preferences`` table with ``episode = NULL`` (they were not asked
-by the online loop, which learns only from the pairs it asked: see `jetx.trainer.online`).
+by the online loop, which learns only from the pairs it asked: see `jetx.trainer.loop.online`).
 
 **Hand-over with the online loop** (``jetx train --annotator human``). The loop's new trajectory is not
 in the ``trajectories`` table until its episode commits (one transaction per episode), so the loop
@@ -31,8 +31,8 @@ import numpy as np
 
 from jetx.errors import JetxError
 from jetx.label.queue import Request, pair_key
-from jetx.trainer.store import RunStore
-from jetx.trainer.trajectory import Trajectory
+from jetx.trainer.loop.store import RunStore
+from jetx.trainer.flight.trajectory import Trajectory
 
 NAME_RE = re.compile(r"[A-Za-z0-9_-]{1,64}")
 ANY_HUMAN = "human"  # TrainConfig.annotator value: any labelling session may answer the loop

@@ -40,7 +40,7 @@ import numpy as np
 
 from jetx.errors import JetxError
 from jetx.label.queue import pair_key
-from jetx.trainer.store import RunStore
+from jetx.trainer.loop.store import RunStore
 
 MIN_LEAF_SHARE = 0.02  # leaves with fewer timesteps than this share are too thin to call a difference
 TOP_RULES = 3
@@ -233,8 +233,8 @@ class ExpertsReport:
 def fit_expert_tree(X: np.ndarray, traj: np.ndarray, a: np.ndarray, b: np.ndarray, p: np.ndarray,
                     task: str | None) -> tuple[Any, list[str]]:
     """One expert's tree, as `jetx fit` / the online loop fit it; (tree, fit warnings)."""
-    from jetx.trainer.features import FEATURE_NAMES
-    from jetx.trainer.tree_fit import TreeFitWarning, fit_reward_tree
+    from jetx.trainer.flight.features import FEATURE_NAMES
+    from jetx.trainer.reward.fit import TreeFitWarning, fit_reward_tree
 
     names = list(FEATURE_NAMES) if X.shape[1] == len(FEATURE_NAMES) else None
     with warnings.catch_warnings(record=True) as caught:

@@ -22,9 +22,9 @@ import numpy as np
 
 from jetx.label import answers as A
 from jetx.label.queue import Request
-from jetx.trainer.annotators import Label
-from jetx.trainer.store import RunStore
-from jetx.trainer.trajectory import Trajectory
+from jetx.trainer.loop.annotators import Label
+from jetx.trainer.loop.store import RunStore
+from jetx.trainer.flight.trajectory import Trajectory
 
 
 def _stderr(msg: str) -> None:
@@ -32,7 +32,7 @@ def _stderr(msg: str) -> None:
 
 
 class HumanAnnotator:
-    """Labels from people in `jetx label` sessions; satisfies `jetx.trainer.annotators.BatchAnnotator`.
+    """Labels from people in `jetx label` sessions; satisfies `jetx.trainer.loop.annotators.BatchAnnotator`.
 
     Args:
         store: the run's store, opened for writing (the loop's own connection; used on the loop's thread).

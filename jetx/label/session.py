@@ -47,8 +47,8 @@ from jetx.errors import JetxError
 from jetx.label import answers as A
 from jetx.label.proxy import Route, TokenProxy, new_token
 from jetx.label.queue import DEFAULT_K_BATCH, MODES, Pair, build_queue, pair_key
-from jetx.trainer.store import RunStore, store_path
-from jetx.trainer.trajectory import Trajectory
+from jetx.trainer.loop.store import RunStore, store_path
+from jetx.trainer.flight.trajectory import Trajectory
 from jetx.viz.mesh import JET_LENGTH_M, jet_mesh
 from jetx.viz.paths import (
     RJ_SAMPLES_PER_STEP,
@@ -102,8 +102,8 @@ def strip_series(view: TrajView) -> dict[str, np.ndarray]:
     Altitude and distance come from the states, so they match the playback exactly; g is the g_force
     feature of each transition, shown at the transition's end (and its first value at t = 0).
     """
-    from jetx.trainer.features import FEATURE_INDEX
-    from jetx.trainer.state import EJ_POS, RJ_POS
+    from jetx.trainer.flight.features import FEATURE_INDEX
+    from jetx.trainer.flight.state import EJ_POS, RJ_POS
 
     s = view.states
     alt = s[:, EJ_POS][:, 2]

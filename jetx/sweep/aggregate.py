@@ -140,7 +140,7 @@ def _same(a: Any, b: Any) -> bool:
 def _defaults() -> dict[str, Any]:
     from dataclasses import fields
 
-    from jetx.trainer.online import TrainConfig
+    from jetx.trainer.loop.online import TrainConfig
 
     d = TrainConfig()
     return {f.name: getattr(d, f.name) for f in fields(TrainConfig) if f.name not in _NOT_FACTORS}
@@ -156,9 +156,9 @@ def _read_result(run_dir: Path) -> dict[str, Any]:
 
 def read_run(run_dir: Path, eval_rollouts: int | None = None) -> RunRecord:
     """A `RunRecord` of one run folder (JetxError if it is not a readable training run)."""
-    from jetx.trainer.evaluate import stored_evaluation
-    from jetx.trainer.online import load_config
-    from jetx.trainer.store import RunStore
+    from jetx.trainer.loop.evaluate import stored_evaluation
+    from jetx.trainer.loop.online import load_config
+    from jetx.trainer.loop.store import RunStore
 
     with RunStore.open(run_dir, readonly=True) as store:
         cfg = load_config(store)
@@ -220,7 +220,7 @@ def varied_factors(runs: Sequence[RunRecord]) -> list[str]:
 def load_sweep(folder: str | Path) -> SweepData:
     """Every run under `folder` (a sweep output folder, or any folder of run folders)."""
     from jetx.sweep.runner import read_manifest
-    from jetx.trainer.runs import find_runs
+    from jetx.trainer.loop.runs import find_runs
 
     folder = Path(folder)
     if not folder.is_dir():

@@ -150,9 +150,9 @@ class SweepLock:
 
 def run_state(run_dir: Path, eval_rollouts: int) -> tuple[str, int]:
     """('finished' | 'partial' | 'new', episodes committed) of one run folder."""
-    from jetx.trainer.evaluate import stored_evaluation
-    from jetx.trainer.online import load_config
-    from jetx.trainer.store import RunStore, store_path
+    from jetx.trainer.loop.evaluate import stored_evaluation
+    from jetx.trainer.loop.online import load_config
+    from jetx.trainer.loop.store import RunStore, store_path
 
     if not store_path(run_dir).exists():
         return "new", 0
@@ -169,7 +169,7 @@ def run_state(run_dir: Path, eval_rollouts: int) -> tuple[str, int]:
 
 def episodes_done(run_dir: Path) -> int:
     """Committed episodes of a run, read cheaply from its store (0 if unreadable right now)."""
-    from jetx.trainer.store import RunStore, store_path
+    from jetx.trainer.loop.store import RunStore, store_path
 
     if not store_path(run_dir).exists():
         return 0
@@ -182,8 +182,8 @@ def episodes_done(run_dir: Path) -> int:
 
 def _check_existing(run_dir: Path, want: dict[str, Any], name: str) -> None:
     """JetxError if a run folder already holds a run with other settings than planned."""
-    from jetx.trainer.online import load_config
-    from jetx.trainer.store import RunStore, store_path
+    from jetx.trainer.loop.online import load_config
+    from jetx.trainer.loop.store import RunStore, store_path
 
     if not store_path(run_dir).exists():
         return
@@ -572,7 +572,7 @@ def _job_common(kind: str, name: str, folder: Path, env: dict[str, str]) -> dict
 
 
 def _reference_key(cfg: Any) -> str:
-    from jetx.trainer.online import reference_settings
+    from jetx.trainer.loop.online import reference_settings
 
     return f"{cfg.task}-{reference_settings(cfg).key()}"
 
@@ -677,7 +677,7 @@ def run_sweep(spec_path: str | Path, out: str | Path, workers: int | None = None
 
 def _locked_sweep(spec: SweepSpec, spec_path: str | Path, plans: list[RunPlan], out: Path, runs_dir: Path,
                   cache: Path, pool: Any, ray: str | None, quiet: bool, t_start: float) -> SweepSummary:
-    from jetx.trainer.reference import cache_dir as user_cache_dir
+    from jetx.trainer.loop.orr_reference import cache_dir as user_cache_dir
 
     manifest: dict[str, Any] = {
         "format": MANIFEST_FORMAT, "version": MANIFEST_VERSION, "name": spec.name,

@@ -11,8 +11,8 @@ Job kinds:
 * ``prepare``: make (or find) the reference data of one `ReferenceSettings` (ORR medians and the
   evaluation dataset), copy it into the sweep's own cache folder, and calibrate the oracle temperature
   beta for each requested target error rate on that evaluation dataset;
-* ``run``: `jetx.trainer.online.train` (or `resume`, when a killed run's store exists) followed by
-  `jetx.trainer.evaluate.evaluate_run`, recording the sweep coordinates in the run store's ``sweep`` meta.
+* ``run``: `jetx.trainer.loop.online.train` (or `resume`, when a killed run's store exists) followed by
+  `jetx.trainer.loop.evaluate.evaluate_run`, recording the sweep coordinates in the run store's ``sweep`` meta.
 
 Every job writes its result as JSON next to its output (``result_path``) and appends its output to
 ``log_path``; a failed job's result carries the one-line error.
@@ -43,7 +43,7 @@ RESULT_FORMAT = "jetx.sweep-result"
 
 def eval_returns(ref: Any, gamma: float = 1.0) -> np.ndarray:
     """Oracle return of every evaluation-dataset trajectory, discounted as a myopic oracle sees it."""
-    from jetx.trainer.oracles import discounted_return
+    from jetx.trainer.flight.oracles import discounted_return
 
     traj = np.asarray(ref.eval_traj)
     rewards = np.asarray(ref.eval_oracle_rewards, dtype=np.float64)
@@ -59,7 +59,7 @@ def calibrate_error_rate(ref: Any, error_rate: float, gamma: float = 1.0, epsilo
     task's evaluation trajectories (oracle agents with graded action noise) counts once, with returns
     discounted by the oracle's gamma, which is what that oracle compares.
     """
-    from jetx.trainer.oracles import calibrate_beta
+    from jetx.trainer.flight.oracles import calibrate_beta
 
     rets = eval_returns(ref, gamma)
     i, j = np.triu_indices(rets.shape[0], k=1)
@@ -184,8 +184,8 @@ def write_json(path: str | Path, data: dict[str, Any]) -> None:
 
 
 def _prepare(job: dict[str, Any]) -> dict[str, Any]:
-    from jetx.trainer.online import TrainConfig, reference_settings
-    from jetx.trainer.reference import cache_path, load_reference
+    from jetx.trainer.loop.online import TrainConfig, reference_settings
+    from jetx.trainer.loop.orr_reference import cache_path, load_reference
 
     cfg = TrainConfig.from_dict(job["config"], source=f"sweep job {job['name']}")
     settings = reference_settings(cfg)
@@ -213,8 +213,8 @@ def _usable_store(run_dir: Path) -> bool:
     file holds nothing worth keeping (no episode was committed), so the run starts afresh.
     """
     from jetx.errors import JetxError
-    from jetx.trainer.online import load_config
-    from jetx.trainer.store import RunStore, store_path
+    from jetx.trainer.loop.online import load_config
+    from jetx.trainer.loop.store import RunStore, store_path
 
     path = store_path(run_dir)
     if not path.exists():
@@ -246,9 +246,9 @@ def _usable_store(run_dir: Path) -> bool:
 
 def _run(job: dict[str, Any]) -> dict[str, Any]:
     from jetx.errors import JetxError
-    from jetx.trainer.evaluate import evaluate_run, stored_evaluation
-    from jetx.trainer.online import TrainConfig, resume, train
-    from jetx.trainer.store import RunStore
+    from jetx.trainer.loop.evaluate import evaluate_run, stored_evaluation
+    from jetx.trainer.loop.online import TrainConfig, resume, train
+    from jetx.trainer.loop.store import RunStore
 
     run_dir = Path(job["run_dir"])
     cfg = TrainConfig.from_dict(job["config"], source=f"sweep job {job['name']}")
@@ -323,9 +323,9 @@ def preload() -> None:
     import importlib
 
     os.environ.update(THREAD_ENV)
-    for name in ("torch", "scipy.stats", "jetx.trainer.online", "jetx.trainer.evaluate", "jetx.trainer.reference",
-                 "jetx.trainer.tasks", "jetx.trainer.agents", "jetx.trainer.metrics", "jetx.trainer.tree_fit",
-                 "jetx.trainer.nn_reward", "jetx.trainer.reward_models"):
+    for name in ("torch", "scipy.stats", "jetx.trainer.loop.online", "jetx.trainer.loop.evaluate", "jetx.trainer.loop.orr_reference",
+                 "jetx.trainer.flight.tasks", "jetx.trainer.pets.agent", "jetx.trainer.loop.metrics", "jetx.trainer.reward.fit",
+                 "jetx.trainer.reward.nn", "jetx.trainer.reward.models"):
         try:
             importlib.import_module(name)
         except Exception:  # a module another part of jetx renamed: its job imports it (and reports) itself

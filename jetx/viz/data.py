@@ -14,8 +14,8 @@ from typing import Any, Sequence
 import numpy as np
 
 from jetx.errors import JetxError
-from jetx.trainer.reward_tree import RewardTree
-from jetx.trainer.store import STORE_FILENAME, RunStore, Update, store_path
+from jetx.trainer.reward.tree import RewardTree
+from jetx.trainer.loop.store import STORE_FILENAME, RunStore, Update, store_path
 
 # Metrics of the paper's Figure 4 (a-e): canonical key, the names a run store's per-episode metrics may
 # use for it (the online loop writes orr, n_leaves, loss_01, eval_pearson and eval_kendall), panel title.
@@ -233,7 +233,7 @@ def load_run(run: str | Path, update: int | None = None, require_updates: bool =
 
 def _default_feature_names(n: int) -> list[str]:
     try:
-        from jetx.trainer.features import FEATURE_NAMES
+        from jetx.trainer.flight.features import FEATURE_NAMES
     except ImportError:  # features module not available: fall back to positional names
         FEATURE_NAMES = []
     names = list(FEATURE_NAMES)

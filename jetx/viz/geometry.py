@@ -10,14 +10,14 @@ lives here once:
   both velocities as tangents (the states carry velocity, so the path bends the way the jet flew rather
   than cutting corners), and attitudes follow the quaternion slerp;
 * Tacview wants aerospace Euler angles: heading clockwise from north, pitch nose up, roll right wing
-  down, the same definitions as `jetx.trainer.features`.
+  down, the same definitions as `jetx.trainer.flight.features`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from jetx.trainer.state import EJ_FWD, EJ_POS, EJ_UP, EJ_VEL, RJ_FWD, RJ_POS, RJ_UP, RJ_VEL
+from jetx.trainer.flight.state import EJ_FWD, EJ_POS, EJ_UP, EJ_VEL, RJ_FWD, RJ_POS, RJ_UP, RJ_VEL
 
 DT_S = 1.0  # one decision step; states are 1 s apart
 
@@ -182,7 +182,7 @@ def euler_deg(fwd: np.ndarray, up: np.ndarray) -> np.ndarray:
     """Aerospace Euler angles [..., 3] = (roll, pitch, yaw) in degrees from forward and up axes (ENU).
 
     yaw: heading clockwise from north (+y) in [0, 360); pitch: nose above the horizon, [-90, 90];
-    roll: right wing down positive, (-180, 180]. Same definitions as `jetx.trainer.features`.
+    roll: right wing down positive, (-180, 180]. Same definitions as `jetx.trainer.flight.features`.
     """
     R = body_matrix(fwd, up)
     f, left, u = R[..., :, 0], R[..., :, 1], R[..., :, 2]

@@ -8,11 +8,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from importlib import resources
+
 
 import numpy as np
 
 from jetx.errors import JetxError
+from jetx.paths import ASSETS_DIR
 
 JET_LENGTH_M = 15.0  # nose to tail of the shipped mesh
 
@@ -63,7 +64,7 @@ def parse_obj(text: str, source: str = "mesh") -> Mesh:
 @lru_cache(maxsize=1)
 def jet_mesh() -> Mesh:
     """The shipped jet mesh (life size, metres)."""
-    ref = resources.files("jetx") / "assets" / "jet.obj"
+    ref = ASSETS_DIR / "jet.obj"
     try:
         text = ref.read_text(encoding="utf-8")
     except OSError as exc:

@@ -30,7 +30,7 @@ RJ_PATH_RGB = (150, 150, 150)
 COLOR_MODES = ("leaf", "oracle return", "predicted return")
 
 # An illustrative runway for Land: the state origin is the touchdown point on the centre line and the
-# runway runs along +y (jetx.trainer.state). 3000 m x 45 m, touchdown 300 m past the threshold.
+# runway runs along +y (jetx.trainer.flight.state). 3000 m x 45 m, touchdown 300 m past the threshold.
 RUNWAY_LENGTH_M = 3000.0
 RUNWAY_WIDTH_M = 45.0
 RUNWAY_THRESHOLD_Y_M = -300.0

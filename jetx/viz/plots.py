@@ -245,7 +245,7 @@ def default_series_features(data: RunData, n: int = 4) -> list[str]:
     """The features Figure 5 shows by default: the task oracle's, else the ones the tree splits on."""
     names: list[str] = []
     try:
-        from jetx.trainer.oracles import ORACLE_FEATURES
+        from jetx.trainer.flight.oracles import ORACLE_FEATURES
 
         names = [f for f in ORACLE_FEATURES.get(data.task or "", []) if f in data.feature_names]
     except ImportError:  # oracles not importable: fall back to the tree's own features

@@ -31,7 +31,7 @@ import plotly.io as pio
 from plotly.offline import get_plotlyjs
 
 from jetx.errors import JetxError
-from jetx.trainer.reward_tree import RewardTree
+from jetx.trainer.reward.tree import RewardTree
 from jetx.viz.colors import RewardScale, format_number, leaves_text, reward_text
 from jetx.viz.data import RunData, load_run, parse_features
 from jetx.viz.plots import (
@@ -123,7 +123,7 @@ def default_partition_features(data: RunData) -> list[str]:
     up with the task oracle's features."""
     names = data.require_tree().used_features()[:2]
     try:
-        from jetx.trainer.oracles import ORACLE_FEATURES
+        from jetx.trainer.flight.oracles import ORACLE_FEATURES
 
         extra = ORACLE_FEATURES.get(data.task or "", [])
     except ImportError:  # oracles unavailable: fill from the feature list

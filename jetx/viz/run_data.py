@@ -19,8 +19,8 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from jetx.errors import JetxError
-from jetx.trainer.reward_tree import RewardTree
-from jetx.trainer.store import RunStore
+from jetx.trainer.reward.tree import RewardTree
+from jetx.trainer.loop.store import RunStore
 from jetx.viz.geometry import JetTrack
 
 

@@ -4,7 +4,7 @@ The trajectories are **not** flown by the JSBSim simulator: a point-mass model w
 (bank -> turn rate g tan(phi) / v) steers EJ after RJ with a per-trajectory pilot quality, which gives
 geometrically plausible states (positions, velocities, accelerations and body axes that agree with one
 another) in the run store's real layout. Features and oracle rewards come from the real
-`jetx.trainer.features` and `jetx.trainer.oracles`, and the reward tree is a small hand-built
+`jetx.trainer.flight.features` and `jetx.trainer.flight.oracles`, and the reward tree is a small hand-built
 `RewardTree` over real feature names whose leaf rewards are the mean oracle reward of their timesteps,
 so every reader (viewer, Rerun, Tacview, explanations) sees what a real run would give it.
 """
@@ -17,12 +17,12 @@ from typing import Any
 import numpy as np
 
 from jetx.errors import JetxError
-from jetx.trainer.features import FEATURE_INDEX, FEATURE_NAMES, features
-from jetx.trainer.oracles import reward as oracle_reward
-from jetx.trainer.reward_tree import LeafProvenance, RewardTree
-from jetx.trainer.state import STATE_DIM
-from jetx.trainer.store import RunStore
-from jetx.trainer.trajectory import Trajectory
+from jetx.trainer.flight.features import FEATURE_INDEX, FEATURE_NAMES, features
+from jetx.trainer.flight.oracles import reward as oracle_reward
+from jetx.trainer.reward.tree import LeafProvenance, RewardTree
+from jetx.trainer.flight.state import STATE_DIM
+from jetx.trainer.loop.store import RunStore
+from jetx.trainer.flight.trajectory import Trajectory
 from jetx.viz.geometry import axes_from_euler_deg
 
 G = 9.81

@@ -20,7 +20,7 @@ import graphviz
 import numpy as np
 
 from jetx.errors import JetxError
-from jetx.trainer.reward_tree import LeafProvenance, RewardTree
+from jetx.trainer.reward.tree import LeafProvenance, RewardTree
 from jetx.viz.colors import RewardScale, leaves_text, reward_text, threshold_labels
 
 FORMATS = ("svg", "pdf", "png", "dot")

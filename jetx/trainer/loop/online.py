@@ -1,0 +1,699 @@
+"""The online preference-learning loop behind `jetx train` (paper section "Online Learning Process").
+
+CleanRL style: every hyperparameter sits in `TrainConfig` below, with the paper's values and where they
+come from; `train` is one readable loop over episodes. Per episode i (1-based):
+
+1. **Fly**: the PETS agent plans on the latest reward model (the oracle reward for ``model="oracle"``) and
+   flies trajectory xi^i (trajectory id i - 1).
+2. **Ask**: the annotator (the task's B-Pref-style oracle with beta, gamma, epsilon, or people in
+   `jetx label` sessions with ``annotator="human"`` or a name: the loop then waits for their answers, see
+   `jetx.label.human`) compares xi^i with k_i trajectories drawn uniformly without replacement from the
+   earlier ones, so no pair ever repeats. The loop learns from its own pairs only (preferences with an
+   episode); answers labelling sessions add to a run without one are kept for `jetx experts`.
+   The paper spreads K_max = 1000 preferences over N_max = 200 episodes (K_batch = K_max / N_max = 5) and
+   the first episode has nothing to compare with; jetx keeps the budget exact: after episode i the graph
+   holds floor(K_max (i - 1) / (N_max - 1)) preferences whenever the i - 1 earlier trajectories allow that
+   many new pairs, and an early shortfall (episode 2 can make one pair, episode 3 two, ...) is made up
+   as soon as possible, by about episode 11 at the paper's budget. Every episode after the first gets
+   about K_batch = 5, and the run ends with exactly K_max.
+3. **Refit**: trees are regrown from a single leaf on the whole graph (section "Iterated Policy and Reward
+   Learning": growing from the current tree locked in poor solutions); the NN takes 100 more Adam steps
+   and is never reset. ``oracle`` runs learn nothing (their "update" records the oracle reward).
+4. **Measure** (paper Figure 4): see `jetx.trainer.loop.metrics` and `_episode_metrics`.
+5. **Commit**: the trajectory, its preferences, the update and the metrics go into the run store in
+   ONE transaction, so a killed process loses at most the episode in flight.
+
+The first episode: before any preference exists the reward model is a one-leaf tree (the same reward
+everywhere) or the untrained NN (an arbitrary smooth reward). PETS planning on a constant reward ranks
+all candidates equally, so the executed actions are draws from the planner's initial sampling
+distribution: an exploratory, random-looking flight, which is what the paper's loop implies (the agent
+"uses its latest policy", and there is no policy to speak of yet). The same goes for episode 2 onwards
+until preferences make the tree split.
+
+Randomness: everything comes from ``numpy.random.SeedSequence(seed, spawn_key=(episode,))``, split into
+independent streams for flying (initial conditions and the planner's torch generator), pair drawing,
+annotator labels and fitting (the tree's return-estimation start, the NN's minibatches); the NN's
+initial weights come from the run seed. Nothing carries over between episodes except the stored data and,
+for the NN, its weights and Adam moments (kept in the store's ``nn_state`` artifact). That is why a
+resumed run (`resume`) continues exactly where the killed one stopped and ends with the same result as an
+uninterrupted run: same trajectories, preferences, trees and metrics, bit for bit, on the same machine
+with the same library versions and thread count (`TrainConfig.torch_threads`, pinned for that reason).
+Timings and wall-clock timestamps are the only values that differ.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from jetx.errors import JetxError
+from jetx.trainer.loop import metrics as M
+from jetx.trainer.loop.annotators import ask
+from jetx.trainer.loop.store import RunStore, store_path
+from jetx.trainer.flight.trajectory import Trajectory
+
+MODELS = ("tree", "tree-var", "nn", "oracle")
+TASKS = ("follow", "chase", "land")
+CONFIG_KEY = "train"  # the run store's config holds {"train": asdict(TrainConfig), ...}
+
+
+# --------------------------------------------------------------------------------------------------
+# Hyperparameters
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything that determines a run. Defaults are the paper's (sections cited per field).
+
+    Attributes:
+        task: 'follow', 'chase' or 'land' (section "Aircraft Handling Environment, Tasks and Oracles").
+        model: 'tree' (0-1 split criterion, the paper's proposal), 'tree-var' (the variance criterion of
+            the authors' earlier method), 'nn' (the NN baseline) or 'oracle' (PETS plans on the true
+            reward; nothing is learnt: the ORR = 0 reference).
+        episodes: N_max, online episodes = trajectories (section "Quantitative Performance": 200).
+        prefs: K_max, preference budget (same section: 1000); K_batch = prefs / episodes = 5 per episode.
+        seed: the run seed; every random draw derives from it.
+        beta: oracle Bradley-Terry temperature (section "Preference-based Reward Learning"; main
+            experiments: 0, a deterministic oracle with ties broken uniformly at random).
+        gamma: oracle myopic discount (section "Sensitivity Analysis"; main experiments: 1, none).
+        epsilon: oracle mistake probability (B-Pref; main experiments: 0).
+        alpha: tree size penalty per leaf on the fractional 0-1 loss (section "Experiments and Results":
+            the paper's alpha = 5e-3 was on its code's [0, 2] loss scale, i.e. 2.5e-3 here).
+        max_leaves: tree size limit L_max (same section: 100).
+        return_sign: common sign of the tree's normalised return estimates g; None picks the authors'
+            choice per task: 'negative' for Land (whose rewards are all negative and whose episodes end
+            early at touchdown, so the sign decides whether ending early looks good), 'positive' else.
+        planner_horizon, planner_iterations, planner_candidates, planner_elites: PETS CEM settings
+            (section "Model-based RL Algorithm": H = 10, 10 iterations, 20 candidates, 5 elites). Tests and
+            quick looks may lower them; the reference data and `jetx eval` then use the same settings.
+        reference_rollouts: oracle- and random-agent episodes behind the ORR medians (100, as `jetx eval`).
+        eval_trajectories: size of the fixed evaluation dataset (noisy oracle agent; the paper gives no
+            size).
+        eval_noise_max: largest action-noise std of the evaluation dataset (jetx's choice; see
+            jetx.trainer.loop.orr_reference).
+        torch_threads: torch intra-op threads. Pinned per run because float results (and so a resumed
+            run's bit-for-bit equality) can depend on it; 1 is also fastest for the planner's small
+            batches on a shared 2-core machine.
+        dynamics: a dynamics weights file from `jetx pretrain --out` (None: the task's shipped one).
+        annotator: who labels: 'oracle' (the task's simulated oracle with beta, gamma, epsilon), 'human'
+            (people in `jetx label` sessions; the first answer to each pair counts) or one person's name
+            (only their answers count: that expert's own tree). People are asked through
+            `jetx.label.human.HumanAnnotator`, and the loop waits for their answers.
+    """
+
+    task: str = "chase"
+    model: str = "tree"
+    episodes: int = 200
+    prefs: int = 1000
+    seed: int = 0
+    beta: float = 0.0
+    gamma: float = 1.0
+    epsilon: float = 0.0
+    alpha: float = 2.5e-3
+    max_leaves: int = 100
+    return_sign: str | None = None
+    planner_horizon: int = 10
+    planner_iterations: int = 10
+    planner_candidates: int = 20
+    planner_elites: int = 5
+    reference_rollouts: int = 100
+    eval_trajectories: int = 100
+    eval_noise_max: float = 1.0
+    torch_threads: int = 1
+    dynamics: str | None = None
+    annotator: str = "oracle"
+
+    def __post_init__(self) -> None:
+        if self.task not in TASKS:
+            raise JetxError(f"unknown task {self.task!r}; tasks are: {', '.join(TASKS)}")
+        if self.model not in MODELS:
+            raise JetxError(f"unknown model {self.model!r}; models are: {', '.join(MODELS)}")
+        if not isinstance(self.episodes, int) or self.episodes < 1:
+            raise JetxError(f"--episodes must be an integer >= 1, got {self.episodes}")
+        if not isinstance(self.prefs, int) or self.prefs < 0:
+            raise JetxError(f"--prefs must be an integer >= 0, got {self.prefs}")
+        max_pairs = self.episodes * (self.episodes - 1) // 2
+        if self.prefs > max_pairs:
+            raise JetxError(f"--prefs {self.prefs} is more than the {max_pairs} distinct pairs that "
+                            f"{self.episodes} episodes allow")
+        if not 0 <= self.seed < 2**32:
+            raise JetxError(f"--seed must be in [0, 2**32), got {self.seed}")
+        if not (math.isfinite(self.beta) and self.beta >= 0):
+            raise JetxError(f"--beta must be a finite number >= 0, got {self.beta}")
+        if not 0.0 < self.gamma <= 1.0:
+            raise JetxError(f"--gamma must lie in (0, 1], got {self.gamma}")
+        if not 0.0 <= self.epsilon <= 1.0:
+            raise JetxError(f"--epsilon must lie in [0, 1], got {self.epsilon}")
+        if not (math.isfinite(self.alpha) and self.alpha >= 0):
+            raise JetxError(f"--alpha must be a finite number >= 0, got {self.alpha}")
+        if self.max_leaves < 1:
+            raise JetxError(f"--max-leaves must be >= 1, got {self.max_leaves}")
+        if self.return_sign not in (None, "positive", "negative"):
+            raise JetxError(f"return_sign must be 'positive', 'negative' or None, got {self.return_sign!r}")
+        for name in ("planner_horizon", "planner_iterations", "planner_candidates", "planner_elites",
+                     "reference_rollouts", "torch_threads"):
+            if int(getattr(self, name)) < 1:
+                raise JetxError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.planner_elites > self.planner_candidates:
+            raise JetxError("planner_elites must not exceed planner_candidates")
+        if self.eval_trajectories < 2:
+            raise JetxError(f"eval_trajectories must be >= 2, got {self.eval_trajectories}")
+        if self.annotator not in ("oracle", "human"):
+            from jetx.label.answers import check_annotator
+
+            check_annotator(self.annotator)  # a person's name: letters, digits, '-', '_'
+
+    @property
+    def k_batch(self) -> float:
+        """Nominal preferences per episode, K_max / N_max (paper: 1000 / 200 = 5)."""
+        return self.prefs / self.episodes
+
+    @property
+    def tree_return_sign(self) -> str:
+        """The return sign the tree fit uses (see `return_sign`)."""
+        return self.return_sign or ("negative" if self.task == "land" else "positive")
+
+    @property
+    def planner(self) -> dict[str, Any]:
+        """`PlannerConfig` fields of this run (the rest at their paper defaults)."""
+        return {"horizon": self.planner_horizon, "iterations": self.planner_iterations,
+                "candidates": self.planner_candidates, "elites": self.planner_elites}
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able form (what the run store keeps)."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], source: str = "run config") -> "TrainConfig":
+        """Inverse of `to_dict`; JetxError for unknown or missing keys."""
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise JetxError(f"{source}: unknown training settings {unknown} (written by a newer jetx?)")
+        try:
+            return cls(**d)
+        except TypeError as exc:
+            raise JetxError(f"{source}: bad training settings ({exc})")
+
+
+DEMO = TrainConfig(task="chase", model="tree", episodes=8, prefs=28, seed=0, reference_rollouts=20,
+                   eval_trajectories=20)
+"""`jetx train` with no options: a short demo of the whole loop on Chase (8 episodes, 28 preferences).
+Its reference data is the first 20 of the shipped 100 rollouts, so a stale asset costs a short rebuild."""
+
+
+# --------------------------------------------------------------------------------------------------
+# Pieces of the loop
+# --------------------------------------------------------------------------------------------------
+
+
+def prefs_target(cfg: TrainConfig, episode: int) -> int:
+    """Preferences the graph should hold after `episode` (1-based): floor(K_max (i - 1) / (N_max - 1))."""
+    if cfg.episodes == 1:
+        return 0
+    return (cfg.prefs * (episode - 1)) // (cfg.episodes - 1)
+
+
+def n_new_prefs(cfg: TrainConfig, episode: int, done: int) -> int:
+    """Preferences to ask for in `episode` given `done` so far (at most one per earlier trajectory)."""
+    return max(0, min(prefs_target(cfg, episode) - done, episode - 1))
+
+
+@dataclass
+class EpisodeStreams:
+    """The independent random streams of one episode (see the module docstring)."""
+
+    fly: np.random.Generator
+    pairs: np.random.Generator
+    labels: np.random.Generator
+    fit: np.random.Generator
+    ic_seed: int  # initial conditions of the episode's flight
+
+
+def episode_streams(seed: int, episode: int) -> EpisodeStreams:
+    """Streams of `episode`, a pure function of (run seed, episode): what makes resuming exact."""
+    fly, pairs, labels, fit = (np.random.default_rng(s) for s in
+                               np.random.SeedSequence(seed, spawn_key=(episode,)).spawn(4))
+    return EpisodeStreams(fly, pairs, labels, fit, ic_seed=int(fly.integers(0, 2**32)))
+
+
+def initial_model(cfg: TrainConfig) -> Any:
+    """The reward model before any preference (one-leaf tree, untrained NN, or the oracle)."""
+    from jetx.trainer.flight.features import FEATURE_NAMES
+
+    if cfg.model in ("tree", "tree-var"):
+        from jetx.trainer.reward.tree import RewardTree
+
+        return RewardTree.single_leaf(FEATURE_NAMES, 0.0)
+    if cfg.model == "nn":
+        from jetx.trainer.reward.nn import NNRewardModel
+
+        return NNRewardModel(FEATURE_NAMES, seed=cfg.seed)
+    from jetx.trainer.reward.models import OracleReward
+
+    return OracleReward(cfg.task)
+
+
+def fit_tree(cfg: TrainConfig, X: np.ndarray, traj: np.ndarray, a: np.ndarray, b: np.ndarray, p: np.ndarray,
+             rng: np.random.Generator) -> Any:
+    """Regrow the reward tree from one leaf on the whole graph (a one-leaf tree without preferences)."""
+    from jetx.trainer.flight.features import FEATURE_NAMES
+    from jetx.trainer.reward.tree import RewardTree
+
+    if a.shape[0] == 0:
+        return RewardTree.single_leaf(FEATURE_NAMES, 0.0)
+    import warnings
+
+    from jetx.trainer.reward.fit import TreeFitWarning, fit_reward_tree
+
+    with warnings.catch_warnings():
+        # early graphs are small and may be disconnected; the fit records its notes in fit_info
+        warnings.simplefilter("ignore", TreeFitWarning)
+        return fit_reward_tree(
+            X, traj, a, b, p, split="0-1" if cfg.model == "tree" else "var", alpha=cfg.alpha,
+            max_leaves=cfg.max_leaves, feature_names=FEATURE_NAMES, rng=rng, return_sign=cfg.tree_return_sign,
+        )
+
+
+def reference_settings(cfg: TrainConfig) -> Any:
+    """The `ReferenceSettings` (ORR medians, evaluation dataset) of a run's configuration."""
+    from jetx.trainer.loop.orr_reference import ReferenceSettings, file_sha256
+
+    return ReferenceSettings(task=cfg.task, rollouts=cfg.reference_rollouts, eval_trajectories=cfg.eval_trajectories,
+                             noise_max=cfg.eval_noise_max, planner=cfg.planner, dynamics=cfg.dynamics,
+                             dynamics_sha=None if cfg.dynamics is None else file_sha256(cfg.dynamics))
+
+
+def model_returns(model: Any, X: np.ndarray, traj: np.ndarray) -> dict[int, float]:
+    """Predicted return of every trajectory: {id: return}."""
+    if X.shape[0] == 0:
+        return {}
+    return M.returns_by_id(np.asarray(model.predict(X), dtype=np.float64), traj)
+
+
+# --------------------------------------------------------------------------------------------------
+# The run
+# --------------------------------------------------------------------------------------------------
+
+
+ProgressFn = Callable[[dict[str, Any], "TrainConfig"], None]
+
+
+@dataclass
+class TrainResult:
+    """What `train` hands back: where the run lives and how it went."""
+
+    run_dir: Path
+    config: TrainConfig
+    episodes_done: int
+    resumed_from: int  # episodes already committed when this process started
+    status: str
+    last_metrics: dict[str, Any] | None
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+class RunLock:
+    """An exclusive advisory lock on ``RUN/train.lock`` so two processes never train one run.
+
+    flock locks vanish with their process, so a SIGKILLed run never leaves a stale lock behind.
+    """
+
+    def __init__(self, run_dir: Path) -> None:
+        self.path = Path(run_dir) / "train.lock"
+        self._fh: Any = None
+
+    def acquire(self) -> None:
+        """Take the lock or raise JetxError naming the process that holds it."""
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fh = open(self.path, "a+")
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            fh.seek(0)
+            holder = fh.read().strip() or "another process"
+            fh.close()
+            raise JetxError(f"{self.path.parent}: already being trained by pid {holder}")
+        fh.seek(0)
+        fh.truncate()
+        fh.write(str(os.getpid()))
+        fh.flush()
+        self._fh = fh
+
+    def release(self) -> None:
+        """Drop the lock."""
+        if self._fh is not None:
+            fcntl.flock(self._fh, fcntl.LOCK_UN)
+            self._fh.close()
+            self._fh = None
+
+    @staticmethod
+    def held(run_dir: Path) -> bool:
+        """Whether some live process holds the run's lock."""
+        path = Path(run_dir) / "train.lock"
+        if not path.exists():
+            return False
+        with open(path, "a+") as fh:
+            try:
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                return True
+            fcntl.flock(fh, fcntl.LOCK_UN)
+        return False
+
+
+class _Loop:
+    """State of one training process over a run store (built by `train` / `resume`)."""
+
+    def __init__(self, store: RunStore, cfg: TrainConfig, progress: ProgressFn | None,
+                 reference_progress: Callable[[str, int, int], None] | None) -> None:
+        import torch
+
+        from jetx.trainer.flight.oracles import PreferenceOracle
+
+        self.store, self.cfg, self.progress = store, cfg, progress
+        torch.set_num_threads(cfg.torch_threads)
+        if cfg.annotator == "oracle":
+            self.annotator: Any = PreferenceOracle(cfg.task, beta=cfg.beta, gamma=cfg.gamma, epsilon=cfg.epsilon)
+        else:
+            from jetx.label.human import HumanAnnotator
+
+            self.annotator = HumanAnnotator(store, cfg.annotator)
+        self.reference = self._reference(reference_progress)
+        self.trajs: list[Trajectory] = store.trajectories()
+        prefs = store.preferences()
+        prefs = prefs.select(prefs.episode >= 1)  # the loop's own pairs (labelling sessions add others)
+        self.a, self.b, self.p = list(prefs.a), list(prefs.b), list(prefs.p)
+        self.model = self._current_model()
+        self.timings = {"fly_s": 0.0, "label_s": 0.0, "fit_s": 0.0, "metrics_s": 0.0, "commit_s": 0.0}
+
+    # -- set-up ------------------------------------------------------------------------------------
+
+    def _reference(self, progress: Callable[[str, int, int], None] | None) -> Any:
+        from jetx.trainer.loop.orr_reference import ReferenceData, load_reference
+
+        stored = self.store.artifact("reference")
+        if stored is not None:
+            return ReferenceData.from_bytes(stored[0], source=f"{self.store.path} reference data")
+        settings = reference_settings(self.cfg)
+        ref, origin = load_reference(settings, progress)
+        self.store.put_artifact("reference", ref.to_bytes(), {"origin": origin, "key": settings.key()})
+        return ref
+
+    def _current_model(self) -> Any:
+        """The model the next episode flies with: the latest update's (or the initial one)."""
+        n = self.store.n_updates
+        if n == 0 or self.cfg.model == "oracle":
+            return initial_model(self.cfg)
+        if self.cfg.model in ("tree", "tree-var"):
+            return self.store.reward_tree()
+        from jetx.trainer.reward.nn import NNRewardModel
+
+        state = self.store.artifact("nn_state")
+        if state is None or int(state[1].get("update", -1)) != n:
+            raise JetxError(f"{self.store.path}: the NN state does not match update {n}; the run store is damaged")
+        return NNRewardModel.from_bytes(state[0], source=f"{self.store.path} NN state")
+
+    # -- one episode -------------------------------------------------------------------------------
+
+    def episode(self, e: int) -> dict[str, Any]:
+        """Run episode `e` (1-based) and commit it; returns its metrics."""
+        from jetx.trainer.pets.agent import make_policy
+        from jetx.trainer.loop.orr_reference import dynamics_for, planner_config
+        from jetx.trainer.flight.tasks import fly_episode
+
+        cfg = self.cfg
+        rs = episode_streams(cfg.seed, e)
+        traj_id = e - 1
+
+        # 1. fly with the latest model
+        t0 = time.perf_counter()
+        name = "oracle" if cfg.model == "oracle" else "learnt"
+        policy = make_policy(name, cfg.task, rs.fly, reward_model=self.model, config=planner_config(cfg.planner),
+                             dynamics=dynamics_for(cfg.task, cfg.dynamics))
+        tr = fly_episode(cfg.task, policy, rs.ic_seed)
+        tr.info["policy"] = f"pets-{cfg.model}"
+        leaf_ids = self.model.apply(tr.features) if cfg.model in ("tree", "tree-var") else None
+        t_fly = time.perf_counter() - t0
+
+        # 2. compare with k random earlier trajectories (never a repeated pair: each partner once)
+        t0 = time.perf_counter()
+        k = n_new_prefs(cfg, e, len(self.a))
+        partners = rs.pairs.choice(traj_id, size=k, replace=False) if k else np.zeros(0, dtype=np.int64)
+        labels = ask(self.annotator, e, traj_id, tr, [(int(j), self.trajs[int(j)]) for j in partners], rs.labels)
+        new_p = [lab.p for lab in labels]
+        t_label = time.perf_counter() - t0
+
+        # 3. refit on the whole graph
+        t0 = time.perf_counter()
+        trajs = self.trajs + [tr]
+        a = np.array(self.a + [traj_id] * k, dtype=np.int64)
+        b = np.array(self.b + [int(j) for j in partners], dtype=np.int64)
+        p = np.array(self.p + new_p, dtype=np.float64)
+        X = np.concatenate([t.features for t in trajs])
+        owner = np.concatenate([np.full(t.length, i, dtype=np.int64) for i, t in enumerate(trajs)])
+        fit_info: dict[str, Any] = {}
+        if cfg.model in ("tree", "tree-var"):
+            model = fit_tree(cfg, X, owner, a, b, p, rs.fit)
+            fit_info = {k2: model.fit_info.get(k2) for k2 in ("n_leaves_grown", "loss_01_grown", "n_used",
+                                                              "n_components", "timings")}
+        elif cfg.model == "nn":
+            model = self.model  # updated in place: the NN is never reset
+            fit_info = model.update(X, owner, a, b, p, rs.fit)
+        else:
+            model = self.model
+        t_fit = time.perf_counter() - t0
+
+        # 4. metrics of the new model (paper Figure 4)
+        t0 = time.perf_counter()
+        row = self._metrics(e, tr, model, X, owner, a, b, p)
+        t_metrics = time.perf_counter() - t0
+        row.update(fly_s=t_fly, label_s=t_label, fit_s=t_fit, metrics_s=t_metrics)
+
+        # 5. one transaction: nothing of this episode exists on disk until all of it does
+        t0 = time.perf_counter()
+        with self.store.transaction():
+            self.store.add_trajectory(tr, episode=e, leaf_ids=leaf_ids, traj_id=traj_id)
+            for j, lab in zip(partners, labels):
+                self.store.add_preference(traj_id, int(j), lab.p, lab.annotator, episode=e,
+                                          time_spent_s=lab.time_spent_s, confidence=lab.confidence)
+            tree = model if cfg.model in ("tree", "tree-var") else None
+            blob = model.to_bytes(optimizer=False) if cfg.model == "nn" else None
+            self.store.add_update(e, cfg.model, tree=tree, model_blob=blob, loss_01=row.get("loss_01"),
+                                  loss_nll=row.get("loss_nll"), fit_s=t_fit, info=_jsonable(fit_info))
+            if cfg.model == "nn":
+                self.store.put_artifact("nn_state", model.to_bytes(optimizer=True), {"update": e, "episode": e})
+            self.store.put_metrics(e, row)
+            self.store.set_meta("episodes_done", e)
+        t_commit = time.perf_counter() - t0
+
+        self.trajs.append(tr)
+        self.a += [traj_id] * k
+        self.b += [int(j) for j in partners]
+        self.p += new_p
+        self.model = model
+        for key, val in (("fly_s", t_fly), ("label_s", t_label), ("fit_s", t_fit), ("metrics_s", t_metrics),
+                         ("commit_s", t_commit)):
+            self.timings[key] += val
+        return row
+
+    def _metrics(self, e: int, tr: Trajectory, model: Any, X: np.ndarray, owner: np.ndarray,
+                 a: np.ndarray, b: np.ndarray, p: np.ndarray) -> dict[str, Any]:
+        ref = self.reference
+        rets = model_returns(model, X, owner)
+        pred_eval = np.asarray(model.predict(ref.eval_X), dtype=np.float64)
+        fid = M.eval_fidelity(pred_eval, ref.eval_oracle_rewards, ref.eval_traj)
+        return {
+            "n_trajectories": e,
+            "n_prefs": int(a.shape[0]),
+            "oracle_return": tr.oracle_return,
+            "orr": M.oracle_regret_ratio(tr.oracle_return, ref.median_oracle, ref.median_random),
+            "length": tr.length,
+            "end_reason": tr.end_reason,
+            "n_leaves": int(model.n_leaves) if self.cfg.model in ("tree", "tree-var") else None,
+            "loss_01": M.loss_01(rets, a, b, p),
+            "loss_nll": M.loss_nll(rets, a, b, p) if self.cfg.model == "nn" else None,
+            **fid,
+        }
+
+
+def _jsonable(obj: Any) -> Any:
+    """numpy scalars/arrays inside dicts and lists as plain Python (for JSON columns)."""
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
+def _run(store: RunStore, cfg: TrainConfig, run_dir: Path, progress: ProgressFn | None,
+         reference_progress: Callable[[str, int, int], None] | None) -> TrainResult:
+    t_start, wall_start = time.perf_counter(), time.time()
+    done = _check_consistent(store, cfg)
+    store.set_status("running")
+    last = store.last_metrics()
+    loop: _Loop | None = None
+    t_setup = 0.0
+    e = done
+
+    def log_session(status: str) -> dict[str, float]:
+        # one entry per training process, so a run's total wall time survives kills and resumes
+        timings = dict(loop.timings if loop else {}, setup_s=t_setup, run_s=time.perf_counter() - t_start)
+        sessions = store.get_meta("sessions", [])
+        sessions.append({"pid": os.getpid(), "start": wall_start, "from_episode": done, "to_episode": e,
+                         "status": status, **timings})
+        with store.transaction():
+            store.set_meta("sessions", sessions)
+            store._put_meta("status", status)
+        return timings
+
+    try:
+        check_dynamics(store, cfg)
+        loop = _Loop(store, cfg, progress, reference_progress)
+        t_setup = time.perf_counter() - t_start
+        for e in range(done + 1, cfg.episodes + 1):
+            last = loop.episode(e)
+            last["episode"] = e
+            if progress is not None:
+                progress(last, cfg)
+    except BaseException:
+        # Ctrl-C or an error: what is committed stays, and the run says it can be resumed. (A SIGKILL
+        # cannot get here; `jetx runs` then reports 'interrupted' from the unheld lock.)
+        try:
+            e = len(store.online_episodes())
+            log_session("stopped")
+        except Exception:
+            pass
+        raise
+    timings = log_session("finished")
+    return TrainResult(run_dir, cfg, cfg.episodes, done, "finished", last, timings)
+
+
+def check_dynamics(store: RunStore, cfg: TrainConfig) -> None:
+    """Record the dynamics weights' hash at a run's start; refuse to continue on different weights.
+
+    A run is only the run it claims to be if every episode planned with the same dynamics model, so a
+    resumed run whose weights file changed (a re-run `jetx pretrain`, a new jetx release) is refused.
+    """
+    from jetx.trainer.loop.orr_reference import dynamics_sha256
+
+    now = dynamics_sha256(cfg.task, cfg.dynamics)
+    have = store.get_meta("dynamics_sha256")
+    if have is None:
+        store.set_meta("dynamics_sha256", now)
+    elif now != have:
+        raise JetxError(f"{store.path.parent}: its dynamics weights changed since the run started (sha256 "
+                        f"{str(have)[:12]} then, {str(now)[:12]} now); restore them or start a new run")
+
+
+def _check_consistent(store: RunStore, cfg: TrainConfig) -> int:
+    """Episodes committed so far; JetxError if the tables disagree (a damaged or foreign store)."""
+    episodes = store.online_episodes()
+    done = len(episodes)
+    where = store.path
+    if episodes != list(range(1, done + 1)) or store.trajectory_ids() != list(range(done)):
+        raise JetxError(f"{where}: trajectories are not episodes 1..{done} in order; not a jetx training run")
+    if store.n_updates != done or store.n_metrics() != done:
+        raise JetxError(f"{where}: {done} episodes but {store.n_updates} updates and {store.n_metrics()} "
+                        "metrics rows; the run store is damaged")
+    if done > cfg.episodes:
+        raise JetxError(f"{where}: holds {done} episodes, more than the configured {cfg.episodes}")
+    n_loop = int(np.sum(store.preferences().episode >= 1))  # labelling sessions may add episode-less ones
+    if n_loop != _prefs_after(cfg, done):
+        raise JetxError(f"{where}: {n_loop} preferences after {done} episodes, expected "
+                        f"{_prefs_after(cfg, done)}; the run store is damaged")
+    return done
+
+
+def _prefs_after(cfg: TrainConfig, episodes: int) -> int:
+    """Preferences the schedule has asked for after `episodes` episodes."""
+    done = 0
+    for e in range(1, episodes + 1):
+        done += n_new_prefs(cfg, e, done)
+    return done
+
+
+def train(cfg: TrainConfig, run_dir: str | Path, progress: ProgressFn | None = None,
+          reference_progress: Callable[[str, int, int], None] | None = None) -> TrainResult:
+    """Start a new run in `run_dir` (JetxError if one exists there) and train it to the end."""
+    from jetx.versions import versions
+
+    run_dir = Path(run_dir)
+    if store_path(run_dir).exists():
+        raise JetxError(f"{run_dir}: a run already exists there (continue it with --resume {run_dir})")
+    lock = RunLock(run_dir)
+    lock.acquire()
+    try:
+        store = RunStore.create(run_dir, {CONFIG_KEY: cfg.to_dict(), "task": cfg.task, "model": cfg.model,
+                                          "seed": cfg.seed, "kind": "online", "versions": versions()})
+        with store:
+            return _run(store, cfg, run_dir, progress, reference_progress)
+    finally:
+        lock.release()
+
+
+def load_config(store: RunStore) -> TrainConfig:
+    """The TrainConfig of a stored run; JetxError if the store is not a training run."""
+    raw = store.config.get(CONFIG_KEY)
+    if not isinstance(raw, dict):
+        raise JetxError(f"{store.path}: not a `jetx train` run (no training settings)")
+    return TrainConfig.from_dict(raw, source=str(store.path))
+
+
+def check_overrides(cfg: TrainConfig, overrides: dict[str, Any]) -> None:
+    """JetxError if any explicitly given setting differs from the resumed run's."""
+    for key, val in overrides.items():
+        if val is None:
+            continue
+        if not hasattr(cfg, key):
+            raise JetxError(f"unknown training setting {key!r}")
+        have = getattr(cfg, key)
+        same = have == val or (isinstance(have, float) and isinstance(val, (int, float)) and float(val) == have)
+        if not same:
+            flag = "--" + key.replace("_", "-")
+            raise JetxError(f"{flag} {val} contradicts the resumed run's {key} = {have}; drop the flag "
+                            "or start a new run")
+
+
+def resume(run_dir: str | Path, overrides: dict[str, Any] | None = None, progress: ProgressFn | None = None,
+           reference_progress: Callable[[str, int, int], None] | None = None) -> TrainResult:
+    """Continue a killed or stopped run from its last committed episode.
+
+    Args:
+        run_dir: the run folder (or its run.sqlite).
+        overrides: settings given on the command line (None = not given); any that differ from the
+            run's stored settings is an error, since the result would no longer be the run's.
+    """
+    path = store_path(run_dir)
+    run_dir = path.parent
+    lock = RunLock(run_dir)
+    store = RunStore.open(path, readonly=False)  # checks that it is a jetx run of a known schema
+    with store:
+        cfg = load_config(store)
+        check_overrides(cfg, overrides or {})
+        lock.acquire()
+        try:
+            if store.status == "finished" and _check_consistent(store, cfg) == cfg.episodes:
+                return TrainResult(run_dir, cfg, cfg.episodes, cfg.episodes, "finished", store.last_metrics())
+            return _run(store, cfg, run_dir, progress, reference_progress)
+        finally:
+            lock.release()
+
+
+def with_overrides(base: TrainConfig, overrides: dict[str, Any]) -> TrainConfig:
+    """`base` with the given (non-None) settings replaced (validated)."""
+    try:
+        return replace(base, **{k: v for k, v in overrides.items() if v is not None})
+    except (TypeError, ValueError) as exc:  # e.g. a string where a number belongs, from a --config file
+        raise JetxError(f"bad training settings: {exc}")

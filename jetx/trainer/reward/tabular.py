@@ -1,0 +1,441 @@
+"""Trajectories and preferences as CSV / Parquet files, and the `jetx fit` / `jetx score` commands.
+
+File formats (see docs/reward-trees.md):
+
+* **trajectories**: one row per timestep (transition) with columns ``traj`` (integer trajectory id >= 0),
+  ``t`` (number ordering the steps of a trajectory) and one numeric column per feature. The features are
+  all other numeric columns in file order, or those named with ``--features``. Rows may come in any
+  order; each (traj, t) pair must be unique. Purely textual columns are ignored (and reported).
+* **preferences**: one row per comparison with columns ``a``, ``b`` (trajectory ids) and ``p`` (probability
+  that a is preferred to b, in [0, 1]; 1 = a better, 0 = b better, 0.5 = tie), optionally ``annotator``.
+  The same (a, b, annotator) may appear only once.
+
+Every problem is a `JetxError` naming the file, the row (1-based data row; CSV line = row + 1) and the
+problem, which the CLI prints as one line with exit code 2.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import sys
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from jetx.errors import JetxError
+
+_PARQUET_SUFFIXES = (".parquet", ".pq")
+_CSV_SUFFIXES = (".csv",)
+
+
+@dataclass
+class TrajectoryTable:
+    """Trajectories read from a file, in the arrays of the trajectory-data contract.
+
+    Attributes:
+        X: [n_steps, F] features, rows sorted by (traj, t).
+        traj: [n_steps] trajectory ids.
+        t: [n_steps] the step column as read (int or float).
+        feature_names: the F feature column names.
+        ignored: textual columns that were not used.
+        source: the file name, for messages.
+    """
+
+    X: np.ndarray
+    traj: np.ndarray
+    t: np.ndarray
+    feature_names: list[str]
+    ignored: list[str] = field(default_factory=list)
+    source: str = ""
+
+
+@dataclass
+class PreferenceTable:
+    """Preferences read from a file: aligned arrays a, b, p and the annotator names."""
+
+    a: np.ndarray
+    b: np.ndarray
+    p: np.ndarray
+    annotator: list[str]
+    source: str = ""
+
+    def __len__(self) -> int:
+        return int(self.a.shape[0])
+
+
+# -------------------------------------------------------------------------------------------------
+# reading
+# -------------------------------------------------------------------------------------------------
+
+
+def _one_line(text: str, limit: int = 160) -> str:
+    text = " ".join(str(text).split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _csv_shape_problem(path: Path) -> str | None:
+    """The first line whose field count differs from the header's, as a message (None if none)."""
+    try:
+        with open(path, newline="", encoding="utf-8", errors="replace") as fh:
+            reader = csv.reader(fh)
+            header = next(reader, None)
+            if header is None:
+                return "the file is empty"
+            for row in reader:
+                if row and len(row) != len(header):
+                    return f"line {reader.line_num}: {len(row)} fields where the header has {len(header)}"
+    except csv.Error as exc:
+        return f"not readable as CSV ({exc})"
+    return None
+
+
+def read_table(path: str | Path) -> Any:
+    """Read a CSV or Parquet file into a pyarrow Table; JetxError if it is neither or is unreadable."""
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+
+    path = Path(path)
+    if not path.is_file():
+        raise JetxError(f"{path}: no such file")
+    with open(path, "rb") as fh:
+        head = fh.read(4096)
+    suffix = path.suffix.lower()
+    is_parquet = head[:4] == b"PAR1"
+    if suffix in _PARQUET_SUFFIXES or (is_parquet and suffix not in _CSV_SUFFIXES):
+        if not is_parquet:
+            raise JetxError(f"{path}: not a Parquet file (no PAR1 magic bytes)")
+        try:
+            return pq.read_table(path)
+        except (pa.ArrowException, OSError) as exc:
+            raise JetxError(f"{path}: unreadable Parquet file ({_one_line(exc)})")
+    if suffix not in _CSV_SUFFIXES:
+        raise JetxError(f"{path}: not a CSV (.csv) or Parquet (.parquet) file")
+    if b"\x00" in head or is_parquet:
+        raise JetxError(f"{path}: not a CSV file (binary content)")
+    try:
+        return pacsv.read_csv(path)
+    except pa.ArrowException as exc:
+        where = _csv_shape_problem(path)
+        raise JetxError(f"{path}: not a valid CSV file ({where or _one_line(exc)})")
+
+
+def _numeric_column(table: Any, name: str, source: str, integer: bool = False) -> np.ndarray:
+    """A column as float64 (or int64), rejecting missing, non-numeric and (for integer) fractional values."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    col = table.column(name).combine_chunks()
+    typ = col.type
+    if pa.types.is_string(typ) or pa.types.is_large_string(typ):
+        values = col.to_pylist()
+        for r, v in enumerate(values, start=1):
+            try:
+                float(v)
+            except (TypeError, ValueError):
+                shown = "" if v is None else v
+                raise JetxError(f"{source} row {r}, column '{name}': {shown!r} is not a number")
+        raise JetxError(f"{source}: column '{name}' is not numeric")
+    if not (pa.types.is_integer(typ) or pa.types.is_floating(typ) or pa.types.is_boolean(typ)
+            or pa.types.is_null(typ)):
+        raise JetxError(f"{source}: column '{name}' is not numeric (type {typ})")
+    if col.null_count:
+        r = int(np.flatnonzero(np.asarray(pc.is_null(col)))[0]) + 1
+        raise JetxError(f"{source} row {r}, column '{name}': missing value (empty, NA or NaN)")
+    arr = np.asarray(col.to_numpy(zero_copy_only=False), dtype=np.float64)
+    bad = np.flatnonzero(~np.isfinite(arr))
+    if len(bad):
+        r = int(bad[0])
+        raise JetxError(f"{source} row {r + 1}, column '{name}': value {arr[r]} is not finite")
+    if integer:
+        frac = np.flatnonzero(arr != np.round(arr))
+        if len(frac):
+            r = int(frac[0])
+            raise JetxError(f"{source} row {r + 1}, column '{name}': {arr[r]} is not an integer id")
+        return arr.astype(np.int64)
+    return arr
+
+
+def _is_textual(table: Any, name: str) -> bool:
+    """A string column none of whose values reads as a number (e.g. a task name): safe to ignore."""
+    import pyarrow as pa
+
+    col = table.column(name)
+    if not (pa.types.is_string(col.type) or pa.types.is_large_string(col.type)):
+        return False
+    for v in col.to_pylist():
+        if v is None or v == "":
+            continue
+        try:
+            float(v)
+            return False
+        except ValueError:
+            pass
+    return True
+
+
+def load_trajectories(path: str | Path, features: Sequence[str] | None = None) -> TrajectoryTable:
+    """Read and validate a trajectories file (see the module docstring); rows sorted by (traj, t)."""
+    return trajectories_from_table(read_table(path), str(path), features)
+
+
+def trajectories_from_table(table: Any, source: str, features: Sequence[str] | None = None) -> TrajectoryTable:
+    """Validate a pyarrow Table of trajectories read from `source` (see `load_trajectories`)."""
+    names = list(table.column_names)
+    if len(set(names)) != len(names):
+        dup = next(n for n in names if names.count(n) > 1)
+        raise JetxError(f"{source}: column '{dup}' appears twice")
+    for required in ("traj", "t"):
+        if required not in names:
+            raise JetxError(f"{source}: no '{required}' column (columns: {', '.join(names)})")
+    if table.num_rows == 0:
+        raise JetxError(f"{source}: no rows")
+    traj = _numeric_column(table, "traj", source, integer=True)
+    neg = np.flatnonzero(traj < 0)
+    if len(neg):
+        raise JetxError(f"{source} row {neg[0] + 1}, column 'traj': id {traj[neg[0]]} is negative")
+    t_col = _numeric_column(table, "t", source)
+    ignored: list[str] = []
+    if features is None:
+        feat_names = []
+        for n in names:
+            if n in ("traj", "t"):
+                continue
+            if _is_textual(table, n):
+                ignored.append(n)
+            else:
+                feat_names.append(n)
+        if not feat_names:
+            raise JetxError(f"{source}: no numeric feature columns besides 'traj' and 't'")
+    else:
+        feat_names = [str(f).strip() for f in features if str(f).strip()]
+        if not feat_names:
+            raise JetxError("--features names no columns")
+        missing = [f for f in feat_names if f not in names]
+        if missing:
+            raise JetxError(f"{source}: no feature column(s) {', '.join(repr(m) for m in missing)} "
+                            f"(columns: {', '.join(names)})")
+        if len(set(feat_names)) != len(feat_names):
+            raise JetxError("--features names a column twice")
+        if "traj" in feat_names or "t" in feat_names:
+            raise JetxError("--features cannot include the 'traj' or 't' column")
+    X = np.column_stack([_numeric_column(table, n, source) for n in feat_names])
+    # sort by (traj, t), keeping file row numbers for messages
+    order = np.lexsort((t_col, traj))
+    st, tt = traj[order], t_col[order]
+    dup = np.flatnonzero((st[1:] == st[:-1]) & (tt[1:] == tt[:-1]))
+    if len(dup):
+        r1, r2 = sorted((int(order[dup[0]]) + 1, int(order[dup[0] + 1]) + 1))
+        raise JetxError(f"{source} row {r2}: duplicate of row {r1} (traj {st[dup[0]]}, t {tt[dup[0]]:g})")
+    t_out = tt.astype(np.int64) if np.all(tt == np.round(tt)) else tt
+    return TrajectoryTable(X[order], st, t_out, feat_names, ignored, source)
+
+
+def load_preferences(
+    path: str | Path, known: np.ndarray | None = None, known_source: str = ""
+) -> PreferenceTable:
+    """Read and validate a preferences file; `known` trajectory ids make unknown ids an error."""
+    import pyarrow as pa
+
+    source = str(path)
+    table = read_table(path)
+    names = list(table.column_names)
+    for required in ("a", "b", "p"):
+        if required not in names:
+            raise JetxError(f"{source}: no '{required}' column (columns: {', '.join(names)})")
+    if table.num_rows == 0:
+        raise JetxError(f"{source}: no preferences (the file has a header but no rows)")
+    a = _numeric_column(table, "a", source, integer=True)
+    b = _numeric_column(table, "b", source, integer=True)
+    p = _numeric_column(table, "p", source)
+    if "annotator" in names:
+        col = table.column("annotator")
+        annot = ["" if v is None else str(v) for v in col.to_pylist()]
+        if not (pa.types.is_string(col.type) or pa.types.is_large_string(col.type)):
+            annot = [str(v) for v in annot]
+    else:
+        annot = [""] * len(a)
+    bad = np.flatnonzero((p < 0) | (p > 1))
+    if len(bad):
+        raise JetxError(f"{source} row {bad[0] + 1}, column 'p': {p[bad[0]]:g} is outside [0, 1]")
+    same = np.flatnonzero(a == b)
+    if len(same):
+        raise JetxError(f"{source} row {same[0] + 1}: compares trajectory {a[same[0]]} with itself")
+    if known is not None:
+        for name, ids in (("a", a), ("b", b)):
+            unknown = np.flatnonzero(~np.isin(ids, known))
+            if len(unknown):
+                r = int(unknown[0])
+                where = f" in {known_source}" if known_source else ""
+                raise JetxError(f"{source} row {r + 1}, column '{name}': trajectory {ids[r]} is not{where}")
+    seen: dict[tuple[int, int, str], int] = {}
+    for r, key in enumerate(zip(a.tolist(), b.tolist(), annot), start=1):
+        if key in seen:
+            raise JetxError(f"{source} row {r}: duplicate of row {seen[key]} (a {key[0]}, b {key[1]}"
+                            + (f", annotator {key[2]!r})" if key[2] else ")"))
+        seen[key] = r
+    return PreferenceTable(a, b, p, annot, source)
+
+
+# -------------------------------------------------------------------------------------------------
+# writing
+# -------------------------------------------------------------------------------------------------
+
+
+def write_rows(columns: dict[str, np.ndarray], out: str | Path | None) -> None:
+    """Write columns as CSV (stdout when out is None) or, for a .parquet / .pq name, as Parquet."""
+    if out is not None and Path(out).suffix.lower() in _PARQUET_SUFFIXES:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        pq.write_table(pa.table({k: np.asarray(v) for k, v in columns.items()}), out)
+        return
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(list(columns))
+    cols = [np.asarray(v).tolist() for v in columns.values()]  # Python floats: shortest round-trip repr
+    writer.writerows(zip(*cols))
+    if out is None:
+        sys.stdout.write(buf.getvalue())
+    else:
+        try:
+            Path(out).write_text(buf.getvalue(), encoding="utf-8")
+        except OSError as exc:
+            raise JetxError(f"{out}: cannot write ({exc.strerror})")
+
+
+# -------------------------------------------------------------------------------------------------
+# the commands
+# -------------------------------------------------------------------------------------------------
+
+
+def _feature_list(features: str | None) -> list[str] | None:
+    return None if features is None else [f.strip() for f in features.split(",") if f.strip()]
+
+
+def fit_files(
+    trajectories: str | Path,
+    preferences: str | Path,
+    split: str = "0-1",
+    alpha: float = 2.5e-3,
+    max_leaves: int = 100,
+    features: str | None = None,
+    seed: int = 0,
+    return_sign: str = "positive",
+    annotator: str | None = None,
+) -> tuple[Any, list[str], TrajectoryTable]:
+    """Fit a reward tree to a trajectories file and a preferences file.
+
+    `annotator` keeps only that annotator's preferences (one expert's tree; JetxError naming the
+    annotators present if there are none).
+
+    Returns:
+        (tree, warnings raised by the fit, the trajectories read).
+    """
+    from jetx.trainer.reward.fit import TreeFitWarning, fit_reward_tree
+
+    trajs = load_trajectories(trajectories, _feature_list(features))
+    prefs = load_preferences(preferences, known=np.unique(trajs.traj), known_source=str(trajectories))
+    if annotator is not None:
+        keep = np.array([n == annotator for n in prefs.annotator], dtype=bool)
+        if not keep.any():
+            present = sorted({n for n in prefs.annotator if n})
+            raise JetxError(f"{preferences}: no preferences by annotator {annotator!r} ("
+                            + (f"annotators: {', '.join(present)})" if present else "the file has no annotator column)"))
+        prefs = PreferenceTable(prefs.a[keep], prefs.b[keep], prefs.p[keep],
+                                [n for n, k in zip(prefs.annotator, keep) if k], prefs.source)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", TreeFitWarning)
+        tree = fit_reward_tree(
+            trajs.X, trajs.traj, prefs.a, prefs.b, prefs.p, split=split, alpha=alpha,
+            max_leaves=max_leaves, feature_names=trajs.feature_names, rng=seed, return_sign=return_sign,
+        )
+    notes = [str(w.message) for w in caught if issubclass(w.category, TreeFitWarning)]
+    tree.fit_info["inputs"] = {"trajectories": str(trajectories), "preferences": str(preferences),
+                               "ignored_columns": trajs.ignored, "annotator": annotator}
+    return tree, notes, trajs
+
+
+def fit_summary(tree: Any) -> str:
+    """The summary `jetx fit` prints: sizes, losses, time, then the tree as indented rules."""
+    from jetx.trainer.reward.export import export_text
+
+    fi = tree.fit_info
+    unused = fi.get("unused_traj", [])
+    lines = [
+        f"reward tree ({fi['split']} split): {tree.n_leaves} leaves "
+        f"(grown to {fi['n_leaves_grown']}, pruned with alpha {fi['alpha']:g})",
+        f"0-1 loss {fi['loss_01']:.4f} on {fi['n_strict']} strict preferences "
+        f"({fi['n_ties']} ties used for return estimation only); grown tree {fi['loss_01_grown']:.4f}",
+        f"trajectories: {fi['n_used']} used"
+        + (f", {len(unused)} in no preference left out ({_id_list(unused)})" if unused else ""),
+        f"time {fi['timings']['total_s']:.3f} s (returns {fi['timings']['return_s']:.3f}, "
+        f"growth {fi['timings']['growth_s']:.3f}, pruning {fi['timings']['pruning_s']:.3f})"
+        + ("; the first fit of a process includes numba's start-up (~0.7 s)"
+           if fi["timings"].get("first_in_process") else ""),
+    ]
+    ignored = fi.get("inputs", {}).get("ignored_columns") or []
+    if ignored:
+        lines.append(f"ignored non-numeric columns: {', '.join(ignored)}")
+    lines.append("")
+    lines.append(export_text(tree))
+    return "\n".join(lines)
+
+
+def _id_list(ids: list[int], limit: int = 10) -> str:
+    shown = ", ".join(str(i) for i in ids[:limit])
+    return shown + (f", ... ({len(ids)} in all)" if len(ids) > limit else "")
+
+
+def fit_command(
+    trajectories: str | Path,
+    preferences: str | Path,
+    out: str | Path,
+    split: str = "0-1",
+    alpha: float = 2.5e-3,
+    max_leaves: int = 100,
+    features: str | None = None,
+    seed: int = 0,
+    return_sign: str = "positive",
+    annotator: str | None = None,
+) -> None:
+    """`jetx fit`: fit, save the tree JSON, print the summary (warnings to stderr)."""
+    t0 = time.perf_counter()
+    tree, notes, _ = fit_files(trajectories, preferences, split, alpha, max_leaves, features, seed, return_sign,
+                               annotator)
+    try:
+        tree.save(str(out))
+    except OSError as exc:
+        raise JetxError(f"{out}: cannot write ({exc.strerror})")
+    for note in notes:
+        print(f"warning: {note}", file=sys.stderr)
+    print(fit_summary(tree))
+    print(f"\nwrote {out} ({time.perf_counter() - t0:.2f} s including file reading)")
+
+
+def score_rows(tree: Any, trajs: TrajectoryTable, per_step: bool = False) -> dict[str, np.ndarray]:
+    """Scores of every trajectory (traj, return) or every step (traj, t, leaf, reward)."""
+    if per_step:
+        return {"traj": trajs.traj, "t": trajs.t, "leaf": tree.apply(trajs.X), "reward": tree.predict(trajs.X)}
+    ids, returns = tree.returns(trajs.X, trajs.traj)
+    return {"traj": ids, "return": returns}
+
+
+def score_command(tree_path: str | Path, trajectories: str | Path, out: str | Path | None = None,
+                  per_step: bool = False) -> None:
+    """`jetx score`: the tree's predicted returns (or per-step rewards) of a trajectories file."""
+    from jetx.trainer.reward.tree import RewardTree
+
+    tree = RewardTree.load(str(tree_path))
+    table = read_table(trajectories)
+    missing = [n for n in tree.feature_names if n not in table.column_names]
+    if missing:
+        raise JetxError(f"{trajectories}: no column(s) {', '.join(repr(m) for m in missing)} that the tree "
+                        f"{tree_path} uses as features")
+    trajs = trajectories_from_table(table, str(trajectories), tree.feature_names)
+    write_rows(score_rows(tree, trajs, per_step), out)

@@ -1,0 +1,559 @@
+"""The reward tree as data: flat node arrays, vectorised lookup, rules and a versioned JSON form.
+
+Like scikit-learn's `Tree`, a fitted reward tree is a handful of parallel arrays indexed by node id
+(node 0 is the root). Growing and pruning live in `jetx.trainer.reward.fit`; text and diagram exporters,
+explanations and viewers only read these arrays. Lookup (`apply`, `predict`) works on numpy arrays and on
+torch tensors of any batch shape, with one vectorised step per tree level and no Python loop over rows,
+because the PETS planner scores thousands of predicted transitions per decision.
+
+JSON schema (`"schema": "jetx.reward_tree"`, `"version": 1`)::
+
+    {
+      "schema": "jetx.reward_tree", "version": 1,
+      "feature_names": [str, ...],               # F names; node features index into this list
+      "nodes": {                                 # parallel lists, one entry per node, node 0 = root
+        "feature":   [int, ...],                 # split feature index, -1 for leaves
+        "threshold": [float, ...],               # rule x[feature] < threshold goes left (NaN for leaves)
+        "left":      [int, ...], "right": [int, ...],   # child node ids, -1 for leaves
+        "value":     [float, ...],               # reward; for an internal node, the reward of its merged leaf
+        "leaf_id":   [int, ...]                  # leaf number 1..L (depth first, left first), 0 internal
+      },
+      "provenance": {                            # per leaf number (as a string key):
+        "13": {"traj": [int, ...], "n_steps": [int, ...], "g": [float, ...]}
+      },                                         # trajectories visiting the leaf, their timesteps in it, their g
+      "fit_info": {...}                          # free-form JSON: g per trajectory, losses, history, timings
+    }
+
+Floats are written with Python's shortest round-trip repr, so `from_json(to_json())` is exact.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+from jetx.errors import JetxError
+
+SCHEMA = "jetx.reward_tree"
+SCHEMA_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One test on a leaf's path: `feature op threshold`, with op '<' (went left) or '>=' (went right)."""
+
+    feature: str
+    op: str
+    threshold: float
+
+    def __str__(self) -> str:
+        return f"{self.feature} {self.op} {format_threshold(self.threshold)}"
+
+    def holds(self, value: float) -> bool:
+        """Whether a feature value satisfies this condition."""
+        return value < self.threshold if self.op == "<" else value >= self.threshold
+
+
+@dataclass
+class LeafProvenance:
+    """Where a leaf's reward came from (paper eq. reward_prediction).
+
+    Attributes:
+        traj: ids of the training trajectories with at least one timestep in the leaf.
+        n_steps: for each of them, its number of timesteps in the leaf.
+        g: for each of them, its estimated return g (from the preference graph).
+    """
+
+    traj: np.ndarray
+    n_steps: np.ndarray
+    g: np.ndarray
+
+    @property
+    def total_steps(self) -> int:
+        """Number of training timesteps in the leaf."""
+        return int(np.sum(self.n_steps))
+
+
+def format_threshold(value: float, digits: int = 4) -> str:
+    """A threshold rounded for people: 4 significant digits, no trailing zeros ('43.3', '0.05')."""
+    if not math.isfinite(value):
+        return str(value)
+    return f"{value:.{digits}g}"
+
+
+class RewardTree:
+    """An axis-aligned reward tree over named features.
+
+    Args:
+        feature_names: the F feature names, in column order of the inputs.
+        feature, threshold, left, right, value: flat node arrays (see the module docstring).
+        provenance: leaf number -> LeafProvenance, from the training data (may be empty).
+        fit_info: JSON-serialisable details of the fit.
+
+    Leaf numbers (`leaf_id`) are assigned depth first, left before right, from 1, so the same structure
+    always gets the same numbers.
+    """
+
+    def __init__(
+        self,
+        feature_names: Sequence[str],
+        feature: np.ndarray,
+        threshold: np.ndarray,
+        left: np.ndarray,
+        right: np.ndarray,
+        value: np.ndarray,
+        provenance: dict[int, LeafProvenance] | None = None,
+        fit_info: dict[str, Any] | None = None,
+    ) -> None:
+        self.feature_names = list(feature_names)
+        self.feature = np.asarray(feature, dtype=np.int64)
+        self.threshold = np.asarray(threshold, dtype=np.float64)
+        self.left = np.asarray(left, dtype=np.int64)
+        self.right = np.asarray(right, dtype=np.int64)
+        self.value = np.asarray(value, dtype=np.float64)
+        self.provenance = dict(provenance or {})
+        self.fit_info = dict(fit_info or {})
+        self._validate()
+        self.parent = np.full(self.n_nodes, -1, dtype=np.int64)
+        internal = np.flatnonzero(self.feature >= 0)
+        self.parent[self.left[internal]] = internal
+        self.parent[self.right[internal]] = internal
+        self.leaf_id = self._number_leaves()
+        self.depth = self._max_depth()
+        self._torch_cache: dict[tuple, tuple] = {}
+
+    # -- construction helpers ------------------------------------------------------------------------
+
+    @classmethod
+    def single_leaf(cls, feature_names: Sequence[str], value: float = 0.0) -> "RewardTree":
+        """A one-leaf tree giving every transition the same reward."""
+        return cls(feature_names, [-1], [np.nan], [-1], [-1], [value])
+
+    @classmethod
+    def fit(
+        cls,
+        X: np.ndarray,
+        traj: np.ndarray,
+        prefs: Any,
+        split: str = "0-1",
+        alpha: float = 2.5e-3,
+        max_leaves: int = 100,
+        **kwargs: Any,
+    ) -> "RewardTree":
+        """Fit a tree to trajectories and preferences; see `jetx.trainer.reward.fit.fit_reward_tree`.
+
+        `prefs` is an (a, b, p) tuple of arrays or any object with `.a`, `.b`, `.p` (such as
+        `jetx.trainer.loop.store.Preferences`); other keyword arguments go to `fit_reward_tree`.
+        """
+        from jetx.trainer.reward.fit import fit_reward_tree
+
+        if all(hasattr(prefs, name) for name in ("a", "b", "p")):
+            a, b, p = prefs.a, prefs.b, prefs.p
+        else:
+            a, b, p = prefs
+        return fit_reward_tree(X, traj, a, b, p, split=split, alpha=alpha, max_leaves=max_leaves, **kwargs)
+
+    def _validate(self) -> None:
+        n = self.feature.shape[0]
+        arrays = (self.threshold, self.left, self.right, self.value)
+        if n == 0 or any(a.shape != (n,) for a in arrays):
+            raise JetxError("reward tree: node arrays must be non-empty and of equal length")
+        is_leaf = self.feature < 0
+        if np.any(self.feature >= len(self.feature_names)):
+            raise JetxError("reward tree: a node splits on a feature index beyond feature_names")
+        if np.any(is_leaf & ((self.left != -1) | (self.right != -1))):
+            raise JetxError("reward tree: a leaf node has children")
+        internal = ~is_leaf
+        children = np.concatenate([self.left[internal], self.right[internal]])
+        if np.any((children <= 0) | (children >= n)) or len(np.unique(children)) != len(children):
+            raise JetxError("reward tree: child ids must be distinct nodes other than the root")
+        if len(children) != n - 1:
+            raise JetxError("reward tree: every node except the root must have exactly one parent")
+        if np.any(~np.isfinite(self.threshold[internal])) or np.any(~np.isfinite(self.value)):
+            raise JetxError("reward tree: thresholds of splits and all rewards must be finite")
+
+    def _number_leaves(self) -> np.ndarray:
+        leaf_id = np.zeros(self.n_nodes, dtype=np.int64)
+        counter = 0
+        stack = [0]
+        while stack:
+            node = stack.pop()
+            if self.feature[node] < 0:
+                counter += 1
+                leaf_id[node] = counter
+            else:
+                stack.append(int(self.right[node]))
+                stack.append(int(self.left[node]))  # popped first: left before right
+        return leaf_id
+
+    def _max_depth(self) -> int:
+        depth = np.zeros(self.n_nodes, dtype=np.int64)
+        for node in self.preorder():
+            if self.feature[node] >= 0:
+                depth[self.left[node]] = depth[node] + 1
+                depth[self.right[node]] = depth[node] + 1
+        return int(depth.max())
+
+    # -- structure -----------------------------------------------------------------------------------
+
+    @property
+    def n_nodes(self) -> int:
+        """Number of nodes, internal and leaf."""
+        return int(self.feature.shape[0])
+
+    @property
+    def n_leaves(self) -> int:
+        """Number of leaves L."""
+        return int(np.sum(self.feature < 0))
+
+    def is_leaf(self, node: int) -> bool:
+        """Whether node id `node` is a leaf."""
+        return bool(self.feature[node] < 0)
+
+    def preorder(self) -> list[int]:
+        """Node ids depth first, left before right (the order leaves are numbered in)."""
+        order: list[int] = []
+        stack = [0]
+        while stack:
+            node = stack.pop()
+            order.append(node)
+            if self.feature[node] >= 0:
+                stack.append(int(self.right[node]))
+                stack.append(int(self.left[node]))
+        return order
+
+    def leaves(self) -> list[int]:
+        """Leaf numbers 1..L."""
+        return list(range(1, self.n_leaves + 1))
+
+    def leaf_node(self, leaf: int) -> int:
+        """Node id of leaf number `leaf`; JetxError if there is no such leaf."""
+        if not 1 <= int(leaf) <= self.n_leaves:
+            raise JetxError(f"leaf {leaf} does not exist: valid leaves are 1..{self.n_leaves}")
+        return int(np.flatnonzero(self.leaf_id == int(leaf))[0])
+
+    def leaf_reward(self, leaf: int) -> float:
+        """Reward of leaf number `leaf`."""
+        return float(self.value[self.leaf_node(leaf)])
+
+    def path(self, node: int) -> list[int]:
+        """Node ids from the root down to `node`, inclusive."""
+        out = [int(node)]
+        while self.parent[out[-1]] >= 0:
+            out.append(int(self.parent[out[-1]]))
+        return out[::-1]
+
+    def node_rule(self, node: int) -> list[Condition]:
+        """The conditions on the path from the root to node id `node`, in order."""
+        conds: list[Condition] = []
+        nodes = self.path(node)
+        for parent, child in zip(nodes[:-1], nodes[1:]):
+            name = self.feature_names[self.feature[parent]]
+            op = "<" if self.left[parent] == child else ">="
+            conds.append(Condition(name, op, float(self.threshold[parent])))
+        return conds
+
+    def rule(self, leaf: int) -> list[Condition]:
+        """The path of leaf number `leaf` as a conjunction of conditions, root first."""
+        return self.node_rule(self.leaf_node(leaf))
+
+    def bounds(self, leaf: int) -> dict[str, tuple[float, float]]:
+        """The leaf's hyperrectangle: feature -> (low, high) with low <= x < high (only constrained ones)."""
+        out: dict[str, tuple[float, float]] = {}
+        for cond in self.rule(leaf):
+            lo, hi = out.get(cond.feature, (-math.inf, math.inf))
+            if cond.op == "<":
+                hi = min(hi, cond.threshold)
+            else:
+                lo = max(lo, cond.threshold)
+            out[cond.feature] = (lo, hi)
+        return out
+
+    def simplified_rule(self, leaf: int) -> list[Condition]:
+        """The leaf's rule with repeated features merged into their tightest bounds."""
+        conds: list[Condition] = []
+        for name, (lo, hi) in self.bounds(leaf).items():
+            if math.isfinite(lo):
+                conds.append(Condition(name, ">=", lo))
+            if math.isfinite(hi):
+                conds.append(Condition(name, "<", hi))
+        return conds
+
+    def used_features(self) -> list[str]:
+        """Names of the features that at least one split uses, in first-use (preorder) order."""
+        seen: list[str] = []
+        for node in self.preorder():
+            if self.feature[node] >= 0:
+                name = self.feature_names[self.feature[node]]
+                if name not in seen:
+                    seen.append(name)
+        return seen
+
+    # -- lookup --------------------------------------------------------------------------------------
+
+    def _nodes_numpy(self, X: np.ndarray) -> np.ndarray:
+        X = np.asarray(X)
+        if X.shape[-1] != len(self.feature_names):
+            raise JetxError(
+                f"reward tree expects {len(self.feature_names)} features per row, got {X.shape[-1]}"
+            )
+        flat = X.reshape(-1, X.shape[-1])
+        rows = np.arange(flat.shape[0])
+        node = np.zeros(flat.shape[0], dtype=np.int64)
+        feat_safe = np.where(self.feature >= 0, self.feature, 0)
+        for _ in range(self.depth):
+            f = feat_safe[node]
+            go_left = flat[rows, f] < self.threshold[node]
+            nxt = np.where(go_left, self.left[node], self.right[node])
+            node = np.where(self.feature[node] >= 0, nxt, node)
+        return node.reshape(X.shape[:-1])
+
+    def _torch_arrays(self, device: Any, dtype: Any) -> tuple:
+        import torch
+
+        key = (str(device), str(dtype))
+        if key not in self._torch_cache:
+            feat_safe = np.where(self.feature >= 0, self.feature, 0)
+            thr = np.where(self.feature >= 0, self.threshold, 0.0)
+            self._torch_cache[key] = (
+                torch.as_tensor(feat_safe, device=device),
+                torch.as_tensor(thr, dtype=dtype, device=device),
+                torch.as_tensor(self.left, device=device),
+                torch.as_tensor(self.right, device=device),
+                torch.as_tensor(self.feature >= 0, device=device),
+                torch.as_tensor(self.value, dtype=dtype, device=device),
+                torch.as_tensor(self.leaf_id, device=device),
+            )
+        return self._torch_cache[key]
+
+    def _nodes_torch(self, X: Any) -> Any:
+        import torch
+
+        if X.shape[-1] != len(self.feature_names):
+            raise JetxError(
+                f"reward tree expects {len(self.feature_names)} features per row, got {X.shape[-1]}"
+            )
+        feat, thr, left, right, internal, _, _ = self._torch_arrays(X.device, X.dtype)
+        flat = X.reshape(-1, X.shape[-1])
+        node = torch.zeros(flat.shape[0], dtype=torch.int64, device=X.device)
+        for _ in range(self.depth):
+            x = flat.gather(1, feat[node].unsqueeze(1)).squeeze(1)
+            nxt = torch.where(x < thr[node], left[node], right[node])
+            node = torch.where(internal[node], nxt, node)
+        return node.reshape(X.shape[:-1])
+
+    def _path_arrays(self, device: Any, dtype: Any) -> tuple:
+        """Tensors of the matrix form of the lookup (`_predict_torch`), cached per device and dtype.
+
+        For the K internal nodes: split feature [K] and threshold [K] (in ``dtype``); the path matrix
+        P [K, L] (+1 where leaf l's path goes left at the node, -1 where it goes right, 0 off its path),
+        each leaf's number of left turns [L], the leaves' positions 0..L-1 and rewards [L] (``dtype``).
+        """
+        import torch
+
+        key = ("path", str(device), str(dtype))
+        if key not in self._torch_cache:
+            internal = np.flatnonzero(self.feature >= 0)
+            row = {int(node): k for k, node in enumerate(internal)}
+            leaves = np.flatnonzero(self.feature < 0)
+            P = np.zeros((len(internal), len(leaves)), dtype=np.float32)
+            for j, leaf in enumerate(leaves):
+                nodes = self.path(int(leaf))
+                for parent, child in zip(nodes[:-1], nodes[1:]):
+                    P[row[parent], j] = 1.0 if self.left[parent] == child else -1.0
+            self._torch_cache[key] = (
+                torch.as_tensor(self.feature[internal], device=device),
+                torch.as_tensor(self.threshold[internal], dtype=dtype, device=device),
+                torch.as_tensor(P, device=device),
+                torch.as_tensor((P > 0).sum(0).astype(np.float32), device=device),
+                torch.arange(len(leaves), dtype=torch.float32, device=device),
+                torch.as_tensor(self.value[leaves], dtype=dtype, device=device),
+            )
+        return self._torch_cache[key]
+
+    # rows x internal nodes above which `predict` walks the tree level by level instead (memory)
+    _MATRIX_LOOKUP_MAX = 1 << 22
+
+    def _predict_torch(self, X: Any) -> Any:
+        """Rewards of torch rows [..., F] -> [...] without a loop over tree levels (the planner's path).
+
+        Every split is tested on every row at once, D = [x_f(k) < t_k] (NaN fails: goes right, as in
+        the walk), and a row is in leaf l exactly when D @ P[:, l] equals the leaf's number of left turns
+        (every left turn taken, no right turn violated): small integers, exact in float32. Exactly one
+        leaf matches, so the matching leaf's position is one more matmul, and its reward one lookup.
+        The same rewards as the level-by-level walk, in ~10 operations whatever the depth.
+        """
+        import torch
+
+        feat, thr, P, n_left, pos, value = self._path_arrays(X.device, X.dtype)
+        flat = X.reshape(-1, X.shape[-1])
+        if feat.shape[0] == 0:  # a single leaf
+            return value.expand(flat.shape[0]).reshape(X.shape[:-1]).clone()
+        hit = (flat.index_select(1, feat) < thr).to(torch.float32) @ P == n_left  # [rows, L]
+        leaf = (hit.to(torch.float32) @ pos).to(torch.int64)
+        return value[leaf].reshape(X.shape[:-1])
+
+    def apply_nodes(self, X: Any) -> Any:
+        """Node id of the leaf each row falls in: [..., F] -> [...] (numpy or torch, like X)."""
+        if _is_torch(X):
+            return self._nodes_torch(X)
+        return self._nodes_numpy(X)
+
+    def apply(self, X: Any) -> Any:
+        """Leaf number (1..L) of each row: [..., F] -> [...] (numpy or torch, like X)."""
+        nodes = self.apply_nodes(X)
+        if _is_torch(X):
+            return self._torch_arrays(X.device, X.dtype)[6][nodes]
+        return self.leaf_id[nodes]
+
+    def predict(self, X: Any) -> Any:
+        """Reward of each row: [..., F] -> [...] (numpy float64, or torch in X's dtype and device)."""
+        if _is_torch(X):
+            if X.shape[-1] != len(self.feature_names):
+                raise JetxError(
+                    f"reward tree expects {len(self.feature_names)} features per row, got {X.shape[-1]}"
+                )
+            rows = X.numel() // max(X.shape[-1], 1)
+            if rows * (self.n_nodes + 1) <= self._MATRIX_LOOKUP_MAX:
+                return self._predict_torch(X)
+            return self._torch_arrays(X.device, X.dtype)[5][self._nodes_torch(X)]
+        return self.value[self.apply_nodes(X)]
+
+    def returns(self, X: np.ndarray, traj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Predicted return (sum of rewards) of each trajectory: (sorted unique ids, returns)."""
+        traj = np.asarray(traj)
+        ids, inverse = np.unique(traj, return_inverse=True)
+        rewards = self.predict(np.asarray(X, dtype=np.float64))
+        return ids, np.bincount(inverse, weights=rewards, minlength=len(ids))
+
+    # -- serialisation -------------------------------------------------------------------------------
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON-ready dict of the module docstring's schema."""
+        return {
+            "schema": SCHEMA,
+            "version": SCHEMA_VERSION,
+            "feature_names": list(self.feature_names),
+            "nodes": {
+                "feature": self.feature.tolist(),
+                "threshold": [None if not math.isfinite(t) else t for t in self.threshold.tolist()],
+                "left": self.left.tolist(),
+                "right": self.right.tolist(),
+                "value": self.value.tolist(),
+                "leaf_id": self.leaf_id.tolist(),
+            },
+            "provenance": {
+                str(leaf): {
+                    "traj": np.asarray(p.traj).astype(np.int64).tolist(),
+                    "n_steps": np.asarray(p.n_steps).astype(np.int64).tolist(),
+                    "g": np.asarray(p.g, dtype=np.float64).tolist(),
+                }
+                for leaf, p in sorted(self.provenance.items())
+            },
+            "fit_info": _jsonable(self.fit_info),
+        }
+
+    def to_json(self, indent: int | None = None) -> str:
+        """Serialise to the versioned JSON schema."""
+        return json.dumps(self.to_dict(), indent=indent, allow_nan=False)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], source: str = "reward tree") -> "RewardTree":
+        """Inverse of `to_dict`; JetxError naming `source` when the content is not a jetx reward tree."""
+        if not isinstance(data, dict) or data.get("schema") != SCHEMA:
+            raise JetxError(f"{source}: not a jetx reward tree (missing schema '{SCHEMA}')")
+        version = data.get("version")
+        if not isinstance(version, int) or version > SCHEMA_VERSION:
+            raise JetxError(
+                f"{source}: reward tree schema version {version} is newer than this jetx "
+                f"understands ({SCHEMA_VERSION}); upgrade jetx"
+            )
+        try:
+            nodes = data["nodes"]
+            threshold = [np.nan if t is None else float(t) for t in nodes["threshold"]]
+            provenance = {
+                int(leaf): LeafProvenance(
+                    traj=np.asarray(p["traj"], dtype=np.int64),
+                    n_steps=np.asarray(p["n_steps"], dtype=np.int64),
+                    g=np.asarray(p["g"], dtype=np.float64),
+                )
+                for leaf, p in data.get("provenance", {}).items()
+            }
+            tree = cls(
+                data["feature_names"],
+                nodes["feature"],
+                threshold,
+                nodes["left"],
+                nodes["right"],
+                nodes["value"],
+                provenance=provenance,
+                fit_info=data.get("fit_info", {}),
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise JetxError(f"{source}: malformed reward tree JSON ({exc.__class__.__name__}: {exc})")
+        if "leaf_id" in nodes and list(nodes["leaf_id"]) != tree.leaf_id.tolist():
+            raise JetxError(f"{source}: leaf numbering does not match the tree structure")
+        return tree
+
+    @classmethod
+    def from_json(cls, text: str, source: str = "reward tree") -> "RewardTree":
+        """Parse the versioned JSON schema."""
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise JetxError(f"{source}: not valid JSON ({exc.msg} at line {exc.lineno})")
+        return cls.from_dict(data, source=source)
+
+    @classmethod
+    def load(cls, path: str) -> "RewardTree":
+        """Read a tree JSON file; JetxError if it is missing or not a reward tree."""
+        try:
+            with open(path, encoding="utf-8") as fh:
+                text = fh.read()
+        except OSError as exc:
+            raise JetxError(f"{path}: cannot read reward tree ({exc.strerror})")
+        return cls.from_json(text, source=str(path))
+
+    def save(self, path: str) -> None:
+        """Write the tree as indented JSON."""
+        with open(path, "w", encoding="utf-8") as fh:
+            fh.write(self.to_json(indent=1))
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, RewardTree):
+            return NotImplemented
+        return self.to_json() == other.to_json()
+
+    def __repr__(self) -> str:
+        return f"RewardTree(n_leaves={self.n_leaves}, features={len(self.feature_names)})"
+
+
+def _is_torch(x: Any) -> bool:
+    return type(x).__module__.startswith("torch")
+
+
+def _jsonable(obj: Any) -> Any:
+    """Convert numpy scalars/arrays inside fit_info to plain JSON values (non-finite floats -> None)."""
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        f = float(obj)
+        return f if math.isfinite(f) else None
+    return obj
+
+
+def iter_leaf_nodes(tree: RewardTree) -> Iterable[tuple[int, int]]:
+    """(leaf number, node id) pairs in leaf-number order."""
+    for node in tree.preorder():
+        if tree.feature[node] < 0:
+            yield int(tree.leaf_id[node]), node

@@ -39,7 +39,8 @@ from jetx.trainer.reward.tree import RewardTree  # noqa: E402
 
 def start_states(task: str, n: int) -> np.ndarray:
     """Initial states of n seeded episodes of the task, plus a few random-policy steps for variety."""
-    from jetx.trainer.flight.tasks import RandomPolicy, TaskEpisode
+    from jetx.trainer.flight.policies import RandomPolicy
+    from jetx.trainer.flight.tasks import TaskEpisode
 
     out = []
     for i in range(n):

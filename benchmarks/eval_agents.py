@@ -33,7 +33,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from jetx.trainer.pets.dynamics import load_dynamics  # noqa: E402
-from jetx.trainer.pets.agent import make_policy  # noqa: E402
+from jetx.trainer.pets.policies import make_policy  # noqa: E402
 from jetx.trainer.flight.features import FEATURE_INDEX  # noqa: E402
 from jetx.trainer.pets.planner import PlannerConfig  # noqa: E402
 from jetx.trainer.flight.policies import policy_rng  # noqa: E402

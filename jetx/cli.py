@@ -172,11 +172,12 @@ def train_cmd(
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar or summary."),
 ) -> None:
     """Learn a reward model online from oracle preferences with a PETS agent (no options: a short demo)."""
+    from jetx.label.human import HumanAnnotator
     from jetx.trainer.commands.train import train_command
 
     overrides = dict(task=task, model=model, episodes=episodes, prefs=prefs, seed=seed, beta=beta, gamma=gamma,
                      epsilon=epsilon, alpha=alpha, max_leaves=max_leaves, dynamics=dynamics, annotator=annotator)
-    train_command(run, resume_dir, overrides, quiet, config_file=config)
+    train_command(run, resume_dir, overrides, quiet, config_file=config, people=HumanAnnotator)
 
 
 @app.command("eval")

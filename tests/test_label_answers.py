@@ -12,6 +12,7 @@ import time
 import numpy as np
 import pytest
 
+from jetx.trainer.loop.annotators import check_annotator
 from jetx.errors import JetxError
 from jetx.label import answers as A
 from jetx.label.human import HumanAnnotator
@@ -44,11 +45,11 @@ def rows(path) -> list[tuple]:
 
 def test_annotator_names_are_checked():
     for ok in ("alice", "Bob_2", "x-y"):
-        assert A.check_annotator(ok) == ok
+        assert check_annotator(ok) == ok
     for bad, why in (("al ice", "not valid"), ("", "not valid"), ("é", "not valid"), ("a" * 65, "not valid"),
                      ("a/b", "not valid"), ("human", "reserved"), ("oracle-chase", "reserved"), ("Oracle", "reserved")):
         with pytest.raises(JetxError, match=why):
-            A.check_annotator(bad)
+            check_annotator(bad)
 
 
 def test_record_stores_one_row_with_extras_and_ignores_repeats_in_either_order(tmp_path):

@@ -20,6 +20,7 @@ import pytest
 
 from jetx.label import answers as A
 from jetx.label.experts import compare_experts
+from jetx.label.human import HumanAnnotator
 from jetx.trainer.loop.online import TrainConfig, _prefs_after, resume
 from jetx.trainer.loop.store import RunStore
 
@@ -50,7 +51,8 @@ def test_loop_waits_for_its_expert_and_resumes_after_a_kill_without_losing_answe
     run = tmp_path / "alice-chase"
     cfg = TrainConfig(**CHEAP, task="chase", model="tree", episodes=4, prefs=5, seed=3, annotator="alice")
     code = ("import json, sys; from jetx.trainer.loop.online import TrainConfig, train; "
-            "train(TrainConfig(**json.loads(sys.argv[1])), sys.argv[2])")
+            "from jetx.label.human import HumanAnnotator; "
+            "train(TrainConfig(**json.loads(sys.argv[1])), sys.argv[2], people=HumanAnnotator)")
     log = open(tmp_path / "train.log", "w")
     proc = subprocess.Popen([sys.executable, "-c", code, json.dumps(cfg.to_dict()), str(run)], stdout=log,
                             stderr=subprocess.STDOUT)
@@ -85,7 +87,7 @@ def test_loop_waits_for_its_expert_and_resumes_after_a_kill_without_losing_answe
     th = threading.Thread(target=alice, daemon=True)
     th.start()
     try:
-        result = resume(run)  # re-flies episode 3 identically and finds the answer given before the kill
+        result = resume(run, people=HumanAnnotator)  # re-flies episode 3 identically and finds the answer given before the kill
     finally:
         stop.set()
         th.join(5)
@@ -126,7 +128,7 @@ def test_any_human_may_answer_and_the_first_answer_counts(cache_dir, tmp_path):
     th = threading.Thread(target=crowd, daemon=True)
     th.start()
     try:
-        train(cfg, run)
+        train(cfg, run, people=HumanAnnotator)
     finally:
         stop.set()
         th.join(5)

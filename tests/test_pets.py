@@ -486,7 +486,7 @@ def test_agent_rejects_a_reward_model_with_other_features(trained_tiny):
 
 
 def test_make_policy_errors():
-    from jetx.trainer.pets.agent import make_policy
+    from jetx.trainer.pets.policies import make_policy
 
     with pytest.raises(JetxError, match="unknown policy"):
         make_policy("greedy", "chase", np.random.default_rng(0))

@@ -399,10 +399,10 @@ def test_tiny_sweep_killed_resumed_and_identical_on_another_backend(tiny):
     states = {n: run_state(out / "runs" / n, 1)[0] for n in names}
     finished_before = sorted(n for n, s in states.items() if s == "finished")
     assert 2 <= len(finished_before) < len(names)
-    from jetx.trainer.loop.online import RunLock
+    from jetx.trainer.loop.lock import run_lock
 
     # the workers died with the sweep (no orphan keeps training)
-    assert not any(RunLock.held(out / "runs" / n) for n in names)
+    assert not any(run_lock(out / "runs" / n).held() for n in names)
 
     # 2. the same command again finishes only the missing runs
     summary = run_sweep(spec, out, workers=2, quiet=True)

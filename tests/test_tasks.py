@@ -12,22 +12,24 @@ from jetx.errors import JetxError
 from jetx.trainer.flight import tasks
 from jetx.trainer.flight.features import FEATURE_NAMES
 from jetx.trainer.flight.oracles import CHASE_SAFE_ALT, reward
-from jetx.trainer.flight.policies import RandomPolicy, make_policy, policy_rng
+from jetx.trainer.flight.policies import RandomPolicy, policy_rng
+from jetx.trainer.pets.policies import make_policy
 from jetx.trainer.flight.sim import InitialCondition
 from jetx.trainer.flight.state import RJ_FWD, RJ_POS, RJ_VEL, STATE_DIM, state_names
 from jetx.trainer.flight.tasks import (
     END_REASONS,
     FAILURE_REASONS,
     MAX_STEPS,
-    TASKS,
     TaskEpisode,
-    chase_reference,
     fly_episode,
 )
+from jetx.trainer.flight import reference_jet
+from jetx.trainer.flight.reference_jet import chase_reference
+from jetx.trainer.flight.task_names import TASKS
 from jetx.trainer.flight.units import LENGTH_UNIT_M
 
 
-# Columns of an RJ table row [18] (tasks.chase_reference, TaskEpisode.rj_table).
+# Columns of an RJ table row [18] (reference_jet.chase_reference, TaskEpisode.rj_table).
 T_POS, T_VEL, T_ACC, T_FWD, T_UP = slice(0, 3), slice(3, 6), slice(6, 9), slice(12, 15), slice(15, 18)
 
 
@@ -120,18 +122,23 @@ def test_chase_rj_never_goes_below_the_safe_floor():
     floor = CHASE_SAFE_ALT * LENGTH_UNIT_M
     lowest = np.inf
     for seed in range(300):
-        r = chase_reference(np.random.default_rng(seed), (0.0, 0.0, floor + 50.0), 0.0, 240.0, 20)
+        r = chase_reference(np.random.default_rng(seed), (0.0, 0.0, floor + 50.0), 0.0, 240.0, 20, floor)
         lowest = min(lowest, r[:, 2].min())
         assert r[:, 2].min() > floor
     assert lowest < floor + 20.0  # the guard is exercised: some paths dive right down to it
 
 
-def test_chase_path_kernel_is_bit_for_bit_the_python_loop():
-    # The compiled integration loop must equal the reference Python loop exactly (any difference would
+def test_chase_path_kernel_is_bit_for_bit_the_python_loop(monkeypatch):
+    # The compiled integration loop must equal the same source interpreted exactly (any difference would
     # change every Chase episode), over random starts, floors right below the start and inputs beyond
     # the +-1 the task draws (clamps on both sides of every limit).
     rng = np.random.default_rng(5)
-    assert tasks._chase_path_numba(np.zeros((1, 3)), (0.0, 0.0, 2000.0), 0.0, 200.0, 750.0) is not None
+    compiled = reference_jet._chase_path_kernel
+
+    def interpreted(*args):  # noqa: ANN002, ANN202
+        with monkeypatch.context() as m:
+            m.setattr(reference_jet, "_chase_path_kernel", compiled.py_func)
+            return reference_jet.chase_path(*args)
     for k in range(300):
         n = int(rng.integers(1, 30))
         u = rng.uniform(-1.0, 1.0, (n, 3)) * (1.0 if k % 2 else 3.0)
@@ -139,14 +146,14 @@ def test_chase_path_kernel_is_bit_for_bit_the_python_loop():
         floor = [tasks.CHASE_FLOOR_M, h - rng.uniform(0.1, 5.0), 0.0][k % 3]
         args = (u, (rng.uniform(-1e3, 1e3), rng.uniform(-1e3, 1e3), h), rng.uniform(-7.0, 7.0),
                 rng.uniform(100.0, 320.0), floor)
-        ref = tasks._chase_path_python(*args)
-        fast = tasks._chase_path_numba(*args)
-        assert fast.shape == ref.shape == (n * tasks.RJ_SUBSTEPS + 1, 11)
+        ref = interpreted(*args)
+        fast = reference_jet.chase_path(*args)
+        assert fast.shape == ref.shape == (n * reference_jet.RJ_SUBSTEPS + 1, 11)
         assert np.array_equal(fast, ref), k
 
 
 def test_chase_rj_is_erratic_but_kinematically_consistent():
-    r = chase_reference(np.random.default_rng(3), (0.0, 0.0, 2000.0), 1.0, 220.0, 20)
+    r = chase_reference(np.random.default_rng(3), (0.0, 0.0, 2000.0), 1.0, 220.0, 20, tasks.CHASE_FLOOR_M)
     dt = 0.1
     assert np.allclose((r[1:, 0:3] - r[:-1, 0:3]) / dt, r[1:, 3:6], atol=1e-6)  # position follows velocity
     dv = (r[1:, 3:6] - r[:-1, 3:6]) / dt
@@ -160,7 +167,7 @@ def test_chase_rj_weaves():
     """Over many seeds RJ banks hard both ways, pulls g and changes heading: an erratic target."""
     turns, reversals, peak_g = [], [], []
     for seed in range(40):
-        r = chase_reference(np.random.default_rng(seed), (0.0, 0.0, 2500.0), 0.0, 220.0, 20)
+        r = chase_reference(np.random.default_rng(seed), (0.0, 0.0, 2500.0), 0.0, 220.0, 20, tasks.CHASE_FLOOR_M)
         turns.append(np.ptp(np.unwrap(np.arctan2(r[:, 12], r[:, 13]))))
         right_wing_down = -np.cross(r[:, T_FWD], r[:, T_UP])[:, 2]  # bank sign: right axis pointing down
         reversals.append(np.sum(np.diff(np.sign(right_wing_down[1:])) != 0))

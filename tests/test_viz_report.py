@@ -59,7 +59,7 @@ def test_report_picks_a_trajectory_when_none_is_chosen(runs, tmp_path):
 @pytest.mark.parametrize(
     "extra, message",
     [
-        (["--update", "40"], "update 40 does not exist: valid updates are 1..30"),
+        (["--update", "40"], "update 40 does not exist in {run}: valid updates are 1..30"),
         (["--features", "dist,wobble"], "unknown feature wobble"),
         (["--features", "dist"], "needs exactly two features, got 1"),
         (["--series", "alt,wobble"], "unknown feature wobble"),
@@ -77,7 +77,7 @@ def test_report_bad_input_is_one_line_and_exit_2(runs, tmp_path, capsys, extra, 
         main(["report", str(runs[0]), *extra])
     assert exc.value.code == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and err.startswith("error: ") and message.format(tmp=tmp_path) in err
+    assert err.count("\n") == 1 and err.startswith("error: ") and message.format(tmp=tmp_path, run=runs[0]) in err
     assert not list(tmp_path.glob("r.*"))
 
 

@@ -195,7 +195,7 @@ def test_missing_dot_says_how_to_install(run, tmp_path, monkeypatch, capsys):
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["--update", "31"], "update 31 does not exist: valid updates are 1..30"),
+        (["--update", "31"], "update 31 does not exist in {run}: valid updates are 1..30"),
         (["--update", "0"], "valid updates are 1..30"),
         (["--features", "dist,nope"], "unknown feature nope"),
         (["--out", "{tmp}/missing/t.svg"], "folder {tmp}/missing does not exist"),
@@ -211,7 +211,7 @@ def test_tree_bad_input_is_one_line_and_exit_2(run, tmp_path, capsys, args, mess
         main(["tree", str(run), *args])
     assert exc.value.code == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and err.startswith("error: ") and message.format(tmp=tmp_path) in err
+    assert err.count("\n") == 1 and err.startswith("error: ") and message.format(tmp=tmp_path, run=run) in err
     assert not list(tmp_path.glob("t*"))  # nothing written
 
 

@@ -365,18 +365,8 @@ def load_run(run: str | Path, update: int | None = None) -> ExplainSource:
         model is not a reward tree (an NN run has no rules to explain).
     """
     with RunStore.open(run, readonly=True) as store:
+        up, tree = store.tree_for(update, required=True)
         n = store.n_updates
-        if n == 0:
-            raise JetxError(f"{run}: the run has no reward-model updates yet, so there is no tree to explain")
-        if update is not None and not 1 <= int(update) <= n:
-            raise JetxError(f"update {update} does not exist in {run}: valid updates are 1..{n}")
-        up = store.update(update)
-        if up.model_json is None:
-            raise JetxError(
-                f"{run}: update {up.number} is a '{up.model_kind}' model, which has no rules to explain; "
-                "jetx explain needs a run trained with a reward tree (--model tree or tree-var)"
-            )
-        tree = RewardTree.from_json(up.model_json, source=f"{store.path} update {up.number}")
         X, traj = store.features()
         oracle, _ = store.oracle_rewards()
         prefs = store.preferences()
@@ -492,10 +482,9 @@ def load_source(
 ) -> ExplainSource:
     """A run folder (or its run.sqlite) or a tree JSON file, as `jetx explain TARGET` takes it."""
     if task is not None:
-        from jetx.trainer.flight.oracles import ORACLE_TASKS
+        from jetx.trainer.flight.task_names import check_task
 
-        if task not in ORACLE_TASKS:
-            raise JetxError(f"unknown task {task!r}; tasks are: {', '.join(ORACLE_TASKS)}")
+        check_task(task)
     path = Path(target)
     is_run = path.is_dir() or path.suffix == ".sqlite"
     if is_run:

@@ -22,7 +22,6 @@ the same request) become ordinary preferences once the trajectory is stored, so 
 from __future__ import annotations
 
 import io
-import re
 import time
 from dataclasses import dataclass, field
 from typing import Any, Iterator
@@ -31,28 +30,13 @@ import numpy as np
 
 from jetx.errors import JetxError
 from jetx.label.queue import Request, pair_key
+from jetx.trainer.loop.annotators import ANY_HUMAN, check_annotator
 from jetx.trainer.loop.store import RunStore
 from jetx.trainer.flight.trajectory import Trajectory
 
-NAME_RE = re.compile(r"[A-Za-z0-9_-]{1,64}")
-ANY_HUMAN = "human"  # TrainConfig.annotator value: any labelling session may answer the loop
 PENDING = "label/pending"
 ANSWER_PREFIX = "label/answer/"
 CLAIM_PREFIX = "label/claimed/"
-
-
-def check_annotator(name: str) -> str:
-    """`name` if it is a valid annotator name; JetxError otherwise.
-
-    Letters, digits, '-' and '_' only (1-64 characters), so a name is safe in a URL, a file name and a
-    report. 'human' and names starting with 'oracle' are reserved: 'human' is the loop's "any person"
-    setting, and the simulated oracles record themselves as 'oracle-<task>'.
-    """
-    if not isinstance(name, str) or NAME_RE.fullmatch(name) is None:
-        raise JetxError(f"annotator name {name!r} is not valid: use 1-64 letters, digits, '-' or '_'")
-    if name.lower() == ANY_HUMAN or name.lower().startswith("oracle"):
-        raise JetxError(f"annotator name {name!r} is reserved (human, oracle...); pick a person's name")
-    return name
 
 
 def is_human(annotator: str) -> bool:

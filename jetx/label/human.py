@@ -22,7 +22,7 @@ import numpy as np
 
 from jetx.label import answers as A
 from jetx.label.queue import Request
-from jetx.trainer.loop.annotators import Label
+from jetx.trainer.loop.annotators import ANY_HUMAN, Label, check_annotator
 from jetx.trainer.loop.store import RunStore
 from jetx.trainer.flight.trajectory import Trajectory
 
@@ -41,10 +41,10 @@ class HumanAnnotator:
         notify: receives the "waiting for labels" status lines (default: stderr).
     """
 
-    def __init__(self, store: RunStore, who: str = A.ANY_HUMAN, poll_s: float = 0.5,
+    def __init__(self, store: RunStore, who: str = ANY_HUMAN, poll_s: float = 0.5,
                  notify: Callable[[str], None] | None = None) -> None:
-        if who != A.ANY_HUMAN:
-            A.check_annotator(who)
+        if who != ANY_HUMAN:
+            check_annotator(who)
         self.store = store
         self.name = who
         self.poll_s = float(poll_s)
@@ -52,7 +52,7 @@ class HumanAnnotator:
 
     def _hint(self) -> str:
         run = Path(self.store.path).parent
-        who = "NAME" if self.name == A.ANY_HUMAN else self.name
+        who = "NAME" if self.name == ANY_HUMAN else self.name
         return f"jetx label {run} --annotator {who}"
 
     def compare_many(self, episode: int, new_id: int, new: Trajectory,
@@ -85,7 +85,7 @@ class HumanAnnotator:
                 break
             got = len(A.first_answers(pending, A.staged_answers(store, episode)))
             msg = (f"episode {episode}: waiting for labels ({got}/{len(requests)} answered by "
-                   f"{'anyone' if self.name == A.ANY_HUMAN else self.name}); label with: {self._hint()}")
+                   f"{'anyone' if self.name == ANY_HUMAN else self.name}); label with: {self._hint()}")
             if msg != said:
                 self.notify(msg)
                 said = msg

@@ -43,6 +43,7 @@ from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
 
+from jetx.trainer.loop.annotators import ANY_HUMAN, check_annotator
 from jetx.errors import JetxError
 from jetx.label import answers as A
 from jetx.label.proxy import Route, TokenProxy, new_token
@@ -216,7 +217,7 @@ class LabelApp:
         import viser
 
         self.run_dir = store_path(run_dir).parent
-        self.annotator = A.check_annotator(annotator)
+        self.annotator = check_annotator(annotator)
         if mode not in MODES:
             raise JetxError(f"unknown queue {mode!r}; queues are: {', '.join(MODES)}")
         if budget is not None and budget < 1:
@@ -548,7 +549,7 @@ class LabelApp:
     def _feeds_loop(self, state: A.RunState | None) -> bool:
         """Whether a running `jetx train` loop takes this annotator's answers."""
         return (state is not None and state.status == "running"
-                and state.loop_annotator in (A.ANY_HUMAN, self.annotator))
+                and state.loop_annotator in (ANY_HUMAN, self.annotator))
 
     def _pick(self) -> Pair | None:
         """The pair to show: the one on screen if still queued, else the undone one, else the first."""
@@ -606,7 +607,7 @@ class LabelApp:
                       f"{n_left} left)")
         elif shown is not None:
             status = "**which is better, A or B?**"
-            if training and state is not None and state.loop_annotator not in (A.ANY_HUMAN, self.annotator):
+            if training and state is not None and state.loop_annotator not in (ANY_HUMAN, self.annotator):
                 status += f"  \n(training takes {state.loop_annotator}'s answers; yours are kept for comparison)"
         elif feeds and state is not None:
             pend = state.pending
@@ -888,7 +889,7 @@ class LabelSession:
     def __init__(self, run: str | Path, annotators: Sequence[str], host: str = "127.0.0.1",
                  port: int = DEFAULT_PORT, mode: str = "online", budget: int | None = None,
                  require_token: bool | None = None, **app_options: Any) -> None:
-        names = [A.check_annotator(n) for n in annotators]
+        names = [check_annotator(n) for n in annotators]
         if not names:
             raise JetxError("give at least one --annotator")
         dup = sorted({n for n in names if names.count(n) > 1})

@@ -40,29 +40,13 @@ from jetx.sweep.aggregate import (
     table1,
 )
 from jetx.sweep.spec import format_value
+from jetx.viz.report import REPORT_CSS
 
 # Figure 4 comes from jetx.viz.plots.learning_curves, which colours groups by plotly's D3 palette in the
 # order the runs are given; Figure 6 uses the same palette in the same (model) order, so colours agree.
 _PALETTE = qualitative.D3
 _CONFIG = {"displaylogo": False, "responsive": True}
 
-_CSS = """
-body { font-family: -apple-system, 'Segoe UI', Helvetica, Arial, sans-serif; margin: 0; color: #1d1d1f;
-       background: #fafafa; }
-header { background: #14213d; color: #fff; padding: 14px 28px; }
-header h1 { margin: 0; font-size: 22px; font-weight: 600; }
-header p { margin: 4px 0 0; opacity: 0.8; font-size: 13px; }
-main { max-width: 1400px; margin: 0 auto; padding: 8px 28px 40px; }
-section { background: #fff; border: 1px solid #e3e3e3; border-radius: 6px; margin: 18px 0; padding: 8px 18px 16px; }
-section h2 { font-size: 18px; margin: 10px 0 6px; }
-p.caption { color: #555; font-size: 13px; margin: 2px 0 8px; max-width: 1000px; }
-p.note { color: #8a5a00; background: #fff7e6; border-left: 3px solid #f0b429; padding: 6px 10px; font-size: 13px; }
-table.data { border-collapse: collapse; font-size: 13px; margin: 6px 0 12px; }
-table.data td, table.data th { border: 1px solid #e6e6e6; padding: 3px 8px; text-align: right; }
-table.data th { background: #f4f5f7; font-weight: 600; }
-table.data td.l, table.data th.l { text-align: left; }
-tr.paper td { color: #666; font-style: italic; }
-"""
 
 
 def _fig_html(fig: go.Figure, div_id: str) -> str:
@@ -254,7 +238,7 @@ def build_sweep_report(data: SweepData, out: str | Path, window: int | None = No
     ])
     stamp = time.strftime("%Y-%m-%d %H:%M")
     page = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>jetx sweep {html.escape(data.name)}</title>"
-            f"<style>{_CSS}</style><script type='text/javascript'>{get_plotlyjs()}</script></head><body>"
+            f"<style>{REPORT_CSS}</style><script type='text/javascript'>{get_plotlyjs()}</script></head><body>"
             f"<header><h1>jetx sweep: {html.escape(data.name)}</h1><p>{html.escape(str(data.folder))}, "
             f"{stamp}</p></header><main>{body}</main></body></html>")
     try:

@@ -25,7 +25,6 @@ uninterrupted one). Backends: a local pool of processes (default; one forked pro
 
 from __future__ import annotations
 
-import fcntl
 import json
 import multiprocessing
 import os
@@ -41,6 +40,7 @@ from typing import Any, Iterable, Iterator
 from jetx.errors import JetxError
 from jetx.sweep.spec import RunPlan, SweepSpec, load_spec
 from jetx.sweep.worker import THREAD_ENV, write_json
+from jetx.trainer.loop.lock import sweep_lock
 
 MANIFEST = "sweep.json"
 MANIFEST_FORMAT = "jetx.sweep"
@@ -112,37 +112,6 @@ def check_output(out: Path, spec: SweepSpec) -> dict[str, Any] | None:
     if out.is_dir() and any(out.iterdir()):
         raise JetxError(f"{out} is not empty and holds no jetx sweep; choose an empty or new --out folder")
     return None
-
-
-class SweepLock:
-    """An exclusive flock on ``OUT/sweep.lock``: one `jetx sweep` process per output folder."""
-
-    def __init__(self, out: Path) -> None:
-        self.path = Path(out) / "sweep.lock"
-        self._fh: Any = None
-
-    def __enter__(self) -> "SweepLock":
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fh = open(self.path, "a+")
-        try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            fh.seek(0)
-            holder = fh.read().strip() or "another process"
-            fh.close()
-            raise JetxError(f"{self.path.parent}: a sweep is already running there (pid {holder})") from None
-        fh.seek(0)
-        fh.truncate()
-        fh.write(str(os.getpid()))
-        fh.flush()
-        self._fh = fh
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self._fh is not None:
-            fcntl.flock(self._fh, fcntl.LOCK_UN)
-            self._fh.close()
-            self._fh = None
 
 
 # -- run state -----------------------------------------------------------------------------------------
@@ -669,7 +638,7 @@ def run_sweep(spec_path: str | Path, out: str | Path, workers: int | None = None
         pool.close()
         raise JetxError(f"{out}: cannot create the output folder ({exc.strerror})") from None
     try:
-        with SweepLock(out):
+        with sweep_lock(out):
             return _locked_sweep(spec, spec_path, plans, out, runs_dir, cache, pool, ray, quiet, t_start)
     finally:
         pool.close()

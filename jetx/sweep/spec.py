@@ -258,7 +258,8 @@ def _check_setting(where: str, table: str, key: str, value: Any) -> Any:
 
 def parse_spec(data: dict[str, Any], source: str = "<spec>") -> SweepSpec:
     """A `SweepSpec` from the TOML's decoded tables; JetxError (naming `source` and the key) if bad."""
-    from jetx.trainer.loop.online import MODELS, TASKS
+    from jetx.trainer.flight.task_names import TASKS
+    from jetx.trainer.loop.online import MODELS
 
     where = source
     for key in data:

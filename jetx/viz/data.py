@@ -188,12 +188,9 @@ def load_run(run: str | Path, update: int | None = None, require_updates: bool =
     _check_run_path(path)
     with RunStore.open(path, readonly=True) as store:
         n_updates = store.n_updates
-        up: Update | None = None
-        tree: RewardTree | None = None
-        if n_updates or require_updates or update is not None:
-            up = store.update(update)
-            if up.model_json is not None:
-                tree = store.reward_tree(up.number)
+        if require_updates:
+            store.update()  # JetxError when the run has no updates yet
+        up, tree = store.tree_for(update)
         trajs = store.trajectories()
         n_feat = trajs[0].features.shape[1] if trajs else (len(tree.feature_names) if tree else 0)
         ids = np.array([t.info["id"] for t in trajs], dtype=np.int64)

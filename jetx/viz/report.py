@@ -56,7 +56,7 @@ SECTIONS = (
 
 _PLOT_CONFIG = {"displaylogo": False, "responsive": True, "toImageButtonOptions": {"format": "png"}}
 
-_CSS = """
+REPORT_CSS = """
 body { font-family: -apple-system, 'Segoe UI', Helvetica, Arial, sans-serif; margin: 0; color: #1d1d1f;
        background: #fafafa; }
 header { background: #14213d; color: #fff; padding: 14px 28px; }
@@ -85,6 +85,11 @@ code { font-size: 12.5px; }
 .columns { display: flex; flex-wrap: wrap; gap: 8px 48px; align-items: flex-start; }
 details summary { cursor: pointer; margin: 8px 0; font-weight: 600; }
 .story { margin-bottom: 22px; }
+table.data { border-collapse: collapse; font-size: 13px; margin: 6px 0 12px; }
+table.data td, table.data th { border: 1px solid #e6e6e6; padding: 3px 8px; text-align: right; }
+table.data th { background: #f4f5f7; font-weight: 600; }
+table.data td.l, table.data th.l { text-align: left; }
+tr.paper td { color: #666; font-style: italic; }
 """
 
 
@@ -273,7 +278,7 @@ def build_report(
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
         f"<title>{html.escape(heading)}</title>"
         "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">"
-        f"<style>{_CSS}</style>"
+        f"<style>{REPORT_CSS}</style>"
         # plotly.js, embedded once for all figures: the file needs no network
         f"<script type=\"text/javascript\">{get_plotlyjs()}</script></head><body>"
         f"<header><h1>{html.escape(heading)}</h1><p>generated {time.strftime('%Y-%m-%d %H:%M')} by jetx "

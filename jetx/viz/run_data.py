@@ -14,11 +14,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
 from jetx.errors import JetxError
+from jetx.explain.render import id_ranges
 from jetx.trainer.reward.tree import RewardTree
 from jetx.trainer.loop.store import RunStore
 from jetx.viz.geometry import JetTrack
@@ -134,7 +135,7 @@ class RunView:
             return self._by_id[int(traj_id)]
         except KeyError:
             raise JetxError(
-                f"trajectory {traj_id} does not exist in {self.run_dir} (valid: {_id_ranges(self.ids)})"
+                f"trajectory {traj_id} does not exist in {self.run_dir} (valid: {id_ranges(self.ids)})"
             ) from None
 
     def check_leaf(self, leaf: int) -> int:
@@ -179,36 +180,6 @@ class RunView:
         return out
 
 
-def _id_ranges(ids: Iterable[int]) -> str:
-    """'0..199' style summary of ids (contiguous runs collapsed)."""
-    values = sorted(set(int(i) for i in ids))
-    if not values:
-        return "none"
-    pieces, start, prev = [], values[0], values[0]
-    for v in values[1:] + [None]:  # type: ignore[list-item]
-        if v is not None and v == prev + 1:
-            prev = v
-            continue
-        pieces.append(str(start) if start == prev else f"{start}..{prev}")
-        if v is not None:
-            start = prev = v
-    return ", ".join(pieces[:6] + (["..."] if len(pieces) > 6 else []))
-
-
-def _load_tree(store: RunStore, update: int | None) -> tuple[RewardTree | None, int | None]:
-    """The tree of `update` (default: the last update, if it is a tree)."""
-    if store.n_updates == 0:
-        if update is not None:
-            store.update(update)  # raises the store's one-line error
-        return None, None
-    up = store.update(update)
-    if up.model_json is None:
-        if update is not None:
-            return store.reward_tree(update), update  # raises: explicitly asked for a non-tree update
-        return None, None
-    return store.reward_tree(up.number), up.number
-
-
 def load_run_view(run: str | Path, update: int | None = None, traj_ids: Sequence[int] | None = None) -> RunView:
     """Load a run read-only into memory.
 
@@ -222,7 +193,8 @@ def load_run_view(run: str | Path, update: int | None = None, traj_ids: Sequence
         JetxError: missing run, update or trajectory, or a tree whose features do not match the run's.
     """
     with RunStore.open(run, readonly=True) as store:
-        tree, number = _load_tree(store, update)
+        up, tree = store.tree_for(update)
+        number = up.number if tree is not None else None
         all_ids = store.trajectory_ids()
         ids = all_ids if traj_ids is None else [int(i) for i in traj_ids]
         trajs = []

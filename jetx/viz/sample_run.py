@@ -1,7 +1,8 @@
 """A synthetic run store for trying, testing and benchmarking the 3D viewers without training anything.
 
 The trajectories are **not** flown by the JSBSim simulator: a point-mass model with coordinated turns
-(bank -> turn rate g tan(phi) / v) steers EJ after RJ with a per-trajectory pilot quality, which gives
+(bank -> turn rate g tan(phi) / v) steers EJ after the tasks' own reference jet
+(`jetx.trainer.flight.reference_jet`) with a per-trajectory pilot quality, which gives
 geometrically plausible states (positions, velocities, accelerations and body axes that agree with one
 another) in the run store's real layout. Features and oracle rewards come from the real
 `jetx.trainer.flight.features` and `jetx.trainer.flight.oracles`, and the reward tree is a small hand-built
@@ -18,6 +19,7 @@ import numpy as np
 
 from jetx.errors import JetxError
 from jetx.trainer.flight.features import FEATURE_INDEX, FEATURE_NAMES, features
+from jetx.trainer.flight.reference_jet import RJ_SUBSTEPS, chase_reference, static_reference, straight_reference
 from jetx.trainer.flight.oracles import reward as oracle_reward
 from jetx.trainer.reward.tree import LeafProvenance, RewardTree
 from jetx.trainer.flight.state import STATE_DIM
@@ -79,12 +81,10 @@ class _Flyer:
         dpsi = (self.psi - psi0 + np.pi) % (2 * np.pi) - np.pi
         self.rates = np.stack([self.phi - phi0, self.gamma - gamma0, dpsi], -1)
 
-    def half_state(self, thrust: np.ndarray | None) -> np.ndarray:
+    def half_state(self, thrust: np.ndarray) -> np.ndarray:
+        """The EJ half of the state [n, 19] (jetx.trainer.flight.state)."""
         fwd, up = _attitude(self.psi, self.gamma, self.phi)
-        parts = [self.pos, self.velocity(), self.acc, self.rates, fwd, up]
-        if thrust is not None:
-            parts.append(thrust[:, None])
-        return np.concatenate(parts, axis=-1)
+        return np.concatenate([self.pos, self.velocity(), self.acc, self.rates, fwd, up, thrust[:, None]], axis=-1)
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
@@ -101,7 +101,7 @@ def _fly(task: str, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.nd
             np.stack([rng.uniform(-600, 600, n), rng.uniform(-4200, -2600, n), rng.uniform(200, 450, n)], -1),
             rng.uniform(120, 150, n), rng.uniform(-0.3, 0.3, n), rng.uniform(-0.05, 0.02, n),
         )
-        rj = _Flyer(np.zeros((n, 3)), np.full(n, 1e-9), np.zeros(n), np.full(n, 0.05))
+        rj = np.stack([static_reference((0.0, 0.0, 0.0), 0.0, 0.05, t_max)[::RJ_SUBSTEPS]] * n)
     else:
         alt0 = rng.uniform(700, 2200, n)
         psi0 = rng.uniform(-np.pi, np.pi, n)
@@ -109,18 +109,19 @@ def _fly(task: str, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.nd
         if task == "follow":  # RJ on a straight level path, opposite to EJ's initial heading, offset aside
             side = rng.choice([-1.0, 1.0], n) * rng.uniform(1500, 3000, n)
             start = np.stack([side * np.cos(psi0), -side * np.sin(psi0), alt0 + rng.uniform(-300, 300, n)], -1)
-            rj = _Flyer(start, np.full(n, 170.0), psi0 + np.pi, np.zeros(n))
+            rj = np.stack([straight_reference(start[i], psi0[i] + np.pi, 170.0, t_max)[::RJ_SUBSTEPS]
+                           for i in range(n)])
         else:  # chase: RJ ahead, manoeuvring at random
             ahead = rng.uniform(400, 900, n)
             start = ej.pos + ahead[:, None] * np.stack([np.sin(psi0), np.cos(psi0), np.zeros(n)], -1)
             start[:, 2] += rng.uniform(-200, 100, n)
-            rj = _Flyer(start, np.full(n, 210.0), psi0, np.zeros(n))
+            rj = np.stack([chase_reference(rng, tuple(start[i]), psi0[i], 210.0, t_max, 0.0)[::RJ_SUBSTEPS]
+                           for i in range(n)])
     thrust = rng.uniform(40e3, 70e3, n)
     states = np.zeros((n, t_max + 1, STATE_DIM))
-    states[:, 0] = np.concatenate([ej.half_state(thrust), rj.half_state(None)], -1)
-    rj_bank = np.zeros(n)
+    states[:, 0] = np.concatenate([ej.half_state(thrust), rj[:, 0]], -1)
     for t in range(t_max):
-        d = rj.pos - ej.pos
+        d = rj[:, t, 0:3] - ej.pos
         bearing = np.arctan2(d[:, 0], d[:, 1])
         dist_h = np.hypot(d[:, 0], d[:, 1])
         if task == "land":  # line up with the runway (+y) while descending to the touchdown point
@@ -129,7 +130,7 @@ def _fly(task: str, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.nd
             dv = -1.0 * np.ones(n)
         else:
             target_psi = bearing
-            alt_goal = rj.pos[:, 2] if task == "chase" else rj.pos[:, 2]
+            alt_goal = rj[:, t, 2]
             gamma_cmd = np.clip(0.002 * (alt_goal - ej.pos[:, 2]), -0.35, 0.35)
             dv = np.clip(0.02 * (dist_h - 300.0), -8.0, 8.0) if task == "chase" else np.zeros(n)
         err = _wrap(target_psi - ej.psi)
@@ -137,12 +138,7 @@ def _fly(task: str, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.nd
         gamma_cmd = gamma_cmd + noise * rng.normal(0, 0.08, n)
         thrust = np.clip(thrust + rng.normal(0, 3e3, n) * (1 + 2 * noise), 20e3, 110e3)
         ej.step(phi_cmd, gamma_cmd, dv)
-        if task == "chase":
-            rj_bank = np.clip(rj_bank + rng.normal(0, 0.25, n), -0.9, 0.9)
-            rj.step(rj_bank, np.clip(rng.normal(0, 0.05, n), -0.1, 0.1), np.zeros(n))
-        elif task == "follow":
-            rj.step(np.zeros(n), np.zeros(n), np.zeros(n))
-        states[:, t + 1] = np.concatenate([ej.half_state(thrust), rj.half_state(None)], -1)
+        states[:, t + 1] = np.concatenate([ej.half_state(thrust), rj[:, t + 1]], -1)
     lengths = np.full(n, t_max)
     if task == "land":  # episodes end when EJ passes RJ along the runway axis
         passed = states[:, 1:, 1] > 0.0

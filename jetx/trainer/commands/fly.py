@@ -68,8 +68,10 @@ def fly(task: str, policy_name: str = "random", seed: int = 0) -> Trajectory:
     The policy's own randomness comes from `policy_rng(seed)`, so the whole episode is a function of
     (task, policy, seed).
     """
-    from jetx.trainer.flight.policies import make_policy, policy_rng
-    from jetx.trainer.flight.tasks import check_seed, check_task, fly_episode
+    from jetx.trainer.flight.policies import policy_rng
+    from jetx.trainer.pets.policies import make_policy
+    from jetx.trainer.flight.task_names import check_task
+    from jetx.trainer.flight.tasks import check_seed, fly_episode
 
     task = check_task(task)
     seed = check_seed(seed)
@@ -123,7 +125,7 @@ def fly_command(task: str, policy_name: str, seed: int, csv_path: Optional[Path]
 
 def demo_command(seed: int = 0) -> list[Trajectory]:
     """`jetx demo`: one random-policy episode of each task, one summary line each."""
-    from jetx.trainer.flight.tasks import TASKS
+    from jetx.trainer.flight.task_names import TASKS
 
     out = []
     for task in TASKS:

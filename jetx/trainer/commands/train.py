@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from jetx.errors import JetxError
+from jetx.trainer.loop.annotators import PeopleFactory
 from jetx.trainer.loop.online import DEMO, TrainConfig, TrainResult, resume, train, with_overrides
 
 
@@ -93,8 +94,11 @@ def read_config_file(path: str | Path) -> dict[str, Any]:
 
 
 def train_command(run: str | None, resume_dir: str | None, overrides: dict[str, Any], quiet: bool,
-                  config_file: str | None = None) -> TrainResult:
-    """`jetx train`: resume, demo (no options at all) or a new run with the paper's defaults."""
+                  config_file: str | None = None, people: PeopleFactory | None = None) -> TrainResult:
+    """`jetx train`: resume, demo (no options at all) or a new run with the paper's defaults.
+
+    `people` builds the annotator of runs labelled by people (see `jetx.trainer.loop.online.train`).
+    """
     if config_file is not None:
         overrides = {**read_config_file(config_file), **{k: v for k, v in overrides.items() if v is not None}}
     if overrides.get("dynamics") is not None:  # absolute, so a resume from another folder finds it
@@ -108,7 +112,7 @@ def train_command(run: str | None, resume_dir: str | None, overrides: dict[str, 
         with RunStore.open(resume_dir, readonly=True) as store:
             cfg = load_config(store)
             start = len(store.online_episodes())
-        return _with_display(lambda prog, ref: resume(resume_dir, overrides, prog, ref), cfg, start, quiet,
+        return _with_display(lambda prog, ref: resume(resume_dir, overrides, prog, ref, people), cfg, start, quiet,
                              Path(resume_dir))
     given = {k: v for k, v in overrides.items() if v is not None}
     if not given and run is None:
@@ -120,7 +124,7 @@ def train_command(run: str | None, resume_dir: str | None, overrides: dict[str, 
     else:
         cfg = with_overrides(TrainConfig(), overrides)
         run_dir = Path(run) if run is not None else Path("runs") / f"{cfg.task}-{cfg.model}-{cfg.seed}"
-    return _with_display(lambda prog, ref: train(cfg, run_dir, prog, ref), cfg, 0, quiet, run_dir)
+    return _with_display(lambda prog, ref: train(cfg, run_dir, prog, ref, people), cfg, 0, quiet, run_dir)
 
 
 def _with_display(fn: Any, cfg: TrainConfig, start: int, quiet: bool, run_dir: Path) -> TrainResult:

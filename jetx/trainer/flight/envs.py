@@ -35,7 +35,8 @@ from jetx.trainer.flight.features import features
 from jetx.trainer.flight.oracles import reward
 from jetx.trainer.flight.sim import EgoJet
 from jetx.trainer.flight.state import ACTION_DIM, STATE_DIM
-from jetx.trainer.flight.tasks import TaskEpisode, check_task
+from jetx.trainer.flight.task_names import check_task
+from jetx.trainer.flight.tasks import TaskEpisode
 
 
 

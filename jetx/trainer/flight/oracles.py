@@ -61,12 +61,12 @@ import math
 import numpy as np
 
 from jetx.errors import JetxError
+from jetx.trainer.flight.task_names import TASKS, check_task
 from jetx.trainer.arrays import Array, as_float, cast
 from jetx.trainer.flight.features import FEATURE_INDEX, N_FEATURES
 from jetx.trainer.flight.trajectory import Trajectory
 from jetx.trainer.flight.units import LENGTH_UNIT_M, THRUST_UNIT_N
 
-ORACLE_TASKS: tuple[str, ...] = ("follow", "chase", "land")
 
 # Constants of the oracles, in oracle units (see the module docstring for their metric meaning).
 CHASE_SEPARATION = 20.0
@@ -83,13 +83,6 @@ ORACLE_FEATURES: dict[str, list[str]] = {
         "pitch_rate", "g_force", "thrust", "delta_thrust", "delta_dist_hor", "delta_alt_error",
     ],
 }
-
-
-def check_task(task: str) -> str:
-    """`task` if it is an oracle task, else JetxError listing the valid ones."""
-    if task not in ORACLE_TASKS:
-        raise JetxError(f"unknown task {task!r}; tasks are: {', '.join(ORACLE_TASKS)}")
-    return task
 
 
 def _reward_follow(x: Array) -> Array:
@@ -284,6 +277,6 @@ class PreferenceOracle:
 
 __all__ = [
     "CHASE_SAFE_ALT", "CHASE_SEPARATION", "LAND_GROUND_CONTACT_ALT", "LAND_MAX_LR_OFFSET", "LENGTH_UNIT_M",
-    "ORACLE_FEATURES", "ORACLE_TASKS", "THRUST_UNIT_N", "PreferenceOracle", "calibrate_beta", "check_task",
+    "ORACLE_FEATURES", "TASKS", "THRUST_UNIT_N", "PreferenceOracle", "calibrate_beta", "check_task",
     "discounted_return", "expected_error_rate", "preference_probability", "reward",
 ]

@@ -1,17 +1,15 @@
-"""Policies that fly the ego jet, and a small registry so commands can pick one by name.
+"""The policy interface that flies the ego jet, and the uniform-random policy.
 
 A policy maps the 37-float state (jetx.trainer.flight.state) to an action: 4 demands in [-1, 1] (pitch, roll,
 yaw, thrust; mapping in jetx.trainer.flight.sim). It gets its random generator at construction, never a global
 one, and `reset` is called once at the start of every episode.
 
-`make_policy(name, task, rng)` builds a registered policy; `register_policy` adds one. 'oracle' (the PETS
-agent planning on the oracle reward, jetx.trainer.pets.agent) is registered here with a lazy import, so
-`jetx fly --policy oracle` needs no CLI change and plain 'random' flights never import torch.
+Policies by name ('random', 'oracle', 'learnt') are built by `jetx.trainer.pets.policies.make_policy`.
 """
 
 from __future__ import annotations
 
-from typing import Callable, Protocol, runtime_checkable
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -51,38 +49,6 @@ class RandomPolicy:
     def act(self, state: np.ndarray) -> np.ndarray:
         """A fresh uniform action in [-1, 1]^4 (the state is ignored)."""
         return self.rng.uniform(-1.0, 1.0, ACTION_DIM)
-
-
-# name -> factory(task, rng) -> Policy
-PolicyFactory = Callable[[str, np.random.Generator], Policy]
-
-
-def _pets_oracle(task: str, rng: np.random.Generator) -> Policy:
-    """PETS planning on the task's oracle reward (jetx.trainer.pets.agent; imported on demand: torch)."""
-    from jetx.trainer.pets.agent import make_policy as make_pets_policy
-
-    return make_pets_policy("oracle", task, rng)
-
-
-_POLICIES: dict[str, PolicyFactory] = {"random": lambda task, rng: RandomPolicy(rng), "oracle": _pets_oracle}
-
-
-def register_policy(name: str, factory: PolicyFactory) -> None:
-    """Make `make_policy(name, task, rng)` call `factory(task, rng)` (replacing any earlier entry)."""
-    _POLICIES[name] = factory
-
-
-def policy_names() -> list[str]:
-    """Names `make_policy` accepts, sorted."""
-    return sorted(_POLICIES)
-
-
-def make_policy(name: str, task: str, rng: np.random.Generator) -> Policy:
-    """The registered policy `name` for `task`, drawing its randomness from `rng`; JetxError if unknown."""
-    factory = _POLICIES.get(name)
-    if factory is None:
-        raise JetxError(f"unknown policy {name!r}; policies are: {', '.join(policy_names())}")
-    return factory(task, rng)
 
 
 def policy_rng(seed: int) -> np.random.Generator:

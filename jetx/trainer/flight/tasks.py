@@ -67,36 +67,21 @@ from typing import Any, Optional
 import numpy as np
 
 from jetx.errors import JetxError
+from jetx.trainer.flight.task_names import check_task
 from jetx.trainer.flight.oracles import CHASE_SAFE_ALT
-from jetx.trainer.flight.policies import Policy, RandomPolicy
+from jetx.trainer.flight.policies import Policy
 from jetx.trainer.flight.sim import (
-    EJ_DIM,
     FRAMES_PER_STEP,
-    STEP_S,
     EgoJet,
     InitialCondition,
-    axes_from_euler,
     check_action,
 )
-from jetx.trainer.flight.state import STATE_DIM
+from jetx.trainer.flight.reference_jet import RJ_SUBSTEPS, chase_reference, static_reference, straight_reference
 from jetx.trainer.flight.trajectory import Trajectory
-from jetx.trainer.flight.units import G, LENGTH_UNIT_M
+from jetx.trainer.flight.units import LENGTH_UNIT_M
 
-__all__ = [
-    "TASKS",
-    "MAX_STEPS",
-    "TaskEpisode",
-    "StepResult",
-    "fly_episode",
-    "check_task",
-    "FAILURE_REASONS",
-    "check_seed",
-    "chase_reference",
-    "Policy",
-    "RandomPolicy",
-]
+__all__ = ["MAX_STEPS", "TaskEpisode", "StepResult", "fly_episode", "FAILURE_REASONS", "check_seed", "TASK_SETUPS"]
 
-TASKS: tuple[str, ...] = ("follow", "chase", "land")
 MAX_STEPS: dict[str, int] = {"follow": 20, "chase": 20, "land": 25}
 END_REASONS: tuple[str, ...] = (
     "time_limit", "passed_touchdown", "ground_contact", "hard_landing", "overspeed", "departed", "diverged",
@@ -107,9 +92,9 @@ FAILURE_REASONS: frozenset[str] = frozenset(
     {"ground_contact", "hard_landing", "overspeed", "departed", "diverged"}
 )
 
-RJ_DIM = 18
-assert EJ_DIM + RJ_DIM == STATE_DIM
-RJ_SUBSTEPS = 10  # reference-jet integration steps per 1 s decision step (dt = 0.1 s)
+# Changing any UPPER_CASE constant below (or in .reference_jet and .sim) changes the simulated tasks and so
+# makes the shipped dynamics ensembles stale: their fingerprint hashes these constants
+# (jetx.trainer.pets.dynamics.sim_fingerprint) and load_dynamics then asks for `jetx pretrain`.
 _DEG = math.pi / 180.0
 
 # --- Follow ---------------------------------------------------------------------------------------
@@ -127,17 +112,6 @@ CHASE_SPEED_MPS = (200.0, 240.0)
 CHASE_BEHIND_M = (250.0, 400.0)
 CHASE_OFFSET_M = 40.0
 CHASE_DSPEED_MPS = 10.0
-RJ_INPUT_TAU_S = 2.5
-RJ_MAX_BANK = 75.0 * _DEG
-RJ_BANK_GAIN = 3.0  # the filtered bank input (typically +-0.3) times this, clipped to +-1, scales the bank
-RJ_BANK_TAU_S = 0.7
-RJ_MAX_ROLL_RATE = 90.0 * _DEG
-RJ_LOAD_SPAN_G = 1.5
-RJ_LOAD_RANGE_G = (0.3, 6.0)
-RJ_MAX_GAMMA = 30.0 * _DEG
-RJ_SPEED_RANGE_MPS = (170.0, 280.0)
-RJ_MAX_SPEED_RATE = 4.0  # m/s^2
-RJ_FLOOR_TAU_S = 6.0
 
 # --- Land -----------------------------------------------------------------------------------------
 LAND_RJ_PITCH_DEG = 5.0
@@ -150,13 +124,6 @@ LAND_GAMMA_OFFSET = 3.0 * _DEG
 LAND_ROLL = 20.0 * _DEG
 
 
-def check_task(task: object) -> str:
-    """`task` if it is one of TASKS, else JetxError listing them."""
-    if not isinstance(task, str) or task not in TASKS:
-        raise JetxError(f"unknown task {task!r}; tasks are: {', '.join(TASKS)}")
-    return task
-
-
 def check_seed(seed: object) -> int:
     """`seed` if it is an int in [0, 2**32), else JetxError."""
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
@@ -167,241 +134,19 @@ def check_seed(seed: object) -> int:
 
 
 # ----------------------------------------------------------------------------------------------------
-# Reference jets: a table of RJ states [n, 18] every 1 / RJ_SUBSTEPS s (pos, vel, acc, angvel, fwd, up)
-
-
-def _rj_row(pos, vel, acc, angvel, fwd, up) -> list[float]:  # noqa: ANN001 - 3-sequences
-    """One RJ state row [18] from its six 3-vectors."""
-    return [*pos, *vel, *acc, *angvel, *fwd, *up]
-
-
-def static_reference(pos: tuple[float, float, float], heading: float, pitch: float, n_steps: int) -> np.ndarray:
-    """A motionless RJ pose (Land's touchdown point), [n_steps * RJ_SUBSTEPS + 1, 18]."""
-    fwd, up = axes_from_euler(0.0, pitch, heading)
-    row = _rj_row(pos, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), fwd, up)
-    return np.tile(np.array(row, dtype=np.float64), (n_steps * RJ_SUBSTEPS + 1, 1))
-
-
-def straight_reference(pos0: np.ndarray, heading: float, speed: float, n_steps: int) -> np.ndarray:
-    """RJ flying straight and level at constant velocity (Follow), [n_steps * RJ_SUBSTEPS + 1, 18]."""
-    fwd, up = axes_from_euler(0.0, 0.0, heading)
-    vel = speed * np.array(fwd)
-    t = np.arange(n_steps * RJ_SUBSTEPS + 1) * (STEP_S / RJ_SUBSTEPS)
-    out = np.zeros((t.size, RJ_DIM))
-    out[:, 0:3] = np.asarray(pos0, dtype=np.float64) + t[:, None] * vel
-    out[:, 3:6] = vel
-    out[:, 12:15] = fwd
-    out[:, 15:18] = up
-    return out
-
-
-def chase_reference(
-    rng: np.random.Generator,
-    pos0: tuple[float, float, float],
-    heading: float,
-    speed: float,
-    n_steps: int,
-    floor_m: float = CHASE_FLOOR_M,
-) -> np.ndarray:
-    """Chase's erratic RJ: a kinematic point mass flown by random, smoothed commands (module docstring).
-
-    Draws n_steps x 3 uniform numbers from `rng` (bank, load factor, speed-rate commands, one set per
-    1 s step). Integrated at RJ_SUBSTEPS per second (semi-implicit Euler); the descent limit
-    sink <= (height - floor) / RJ_FLOOR_TAU_S shrinks the height above the floor by at most a factor
-    (1 - dt / tau) per sub-step, so RJ never goes below `floor_m` when it starts above it.
-
-    Returns:
-        [n_steps * RJ_SUBSTEPS + 1, 18] RJ states every 0.1 s: position, velocity, acceleration (exact
-        for the sub-step's rates), body rates p, q, r (from the Euler-angle rates), forward and up axes.
-    """
-    if pos0[2] <= floor_m:
-        raise JetxError(f"chase reference must start above its floor {floor_m:.0f} m, got {pos0[2]:.0f} m")
-    u = rng.uniform(-1.0, 1.0, (n_steps, 3))
-    r = _chase_path(u, pos0, heading, speed, floor_m)
-    V, psi, gam, phi, vdot, psidot, gamdot, phidot = (r[:, i] for i in range(3, 11))
-    cg, sg, cp, sp, cf, sf = np.cos(gam), np.sin(gam), np.cos(psi), np.sin(psi), np.cos(phi), np.sin(phi)
-    out = np.empty((r.shape[0], RJ_DIM))
-    out[:, 0:3] = r[:, 0:3]
-    out[:, 3:6] = V[:, None] * np.stack([cg * sp, cg * cp, sg], axis=1)
-    # d/dt (V fwd(psi, gam)) = Vdot fwd + V (psidot dfwd/dpsi + gamdot dfwd/dgam)
-    out[:, 6] = vdot * cg * sp + V * (psidot * cg * cp - gamdot * sg * sp)
-    out[:, 7] = vdot * cg * cp + V * (-psidot * cg * sp - gamdot * sg * cp)
-    out[:, 8] = vdot * sg + V * gamdot * cg
-    # Body rates from the Euler-angle rates (theta = gamma: zero angle of attack and sideslip).
-    out[:, 9] = phidot - psidot * sg
-    out[:, 10] = gamdot * cf + psidot * cg * sf
-    out[:, 11] = -gamdot * sf + psidot * cg * cf
-    # Axes as in jetx.trainer.flight.sim.axes_from_euler(phi, gam, psi).
-    out[:, 12:15] = np.stack([cg * sp, cg * cp, sg], axis=1)
-    out[:, 15:18] = np.stack([sf * cp - cf * sg * sp, -(cf * sg * cp + sf * sp), cf * cg], axis=1)
-    return out
-
-def _chase_path_python(u: np.ndarray, pos0, heading: float, speed: float, floor_m: float) -> np.ndarray:  # noqa: ANN001
-    """The integration loop of `chase_reference`: [n * RJ_SUBSTEPS + 1, 11] rows of x, y, z, V, psi,
-    gamma, phi and the sub-step's effective rates Vdot, psidot, gammadot, phidot, for inputs u [n, 3].
-
-    The reference implementation; `_chase_path_numba` is the same arithmetic compiled, and must stay
-    bit for bit equal to it (tests/test_tasks.py)."""
-    dt = STEP_S / RJ_SUBSTEPS
-    k_in = dt / RJ_INPUT_TAU_S
-    x, y, z = (float(v) for v in pos0)
-    V, psi, gam, phi = float(speed), float(heading), 0.0, 0.0
-    c0 = c1 = c2 = 0.0
-    vmin, vmax = RJ_SPEED_RANGE_MPS
-    nmin, nmax = RJ_LOAD_RANGE_G
-    cos, sin = math.cos, math.sin
-    # Per sub-step: position, speed, heading, flight path, bank and the effective rates of the sub-step
-    # that led there. The start is steady level flight (c = 0: bank 0, load factor 1, all rates 0).
-    rec = [(x, y, z, V, psi, gam, phi, 0.0, 0.0, 0.0, 0.0)]
-    for k in range(u.shape[0]):
-        u0, u1, u2 = (float(v) for v in u[k])
-        for _ in range(RJ_SUBSTEPS):
-            c0 += (u0 - c0) * k_in
-            c1 += (u1 - c1) * k_in
-            c2 += (u2 - c2) * k_in
-            phi_cmd = min(max(RJ_BANK_GAIN * c0, -1.0), 1.0) * RJ_MAX_BANK
-            phidot = min(max((phi_cmd - phi) / RJ_BANK_TAU_S, -RJ_MAX_ROLL_RATE), RJ_MAX_ROLL_RATE)
-            cgam = cos(gam)
-            n = min(max(cgam / cos(phi) + RJ_LOAD_SPAN_G * c1, nmin), nmax)
-            gamdot = G * (n * cos(phi) - cgam) / V
-            psidot = G * n * sin(phi) / (V * cgam)
-            V_new = min(max(V + RJ_MAX_SPEED_RATE * c2 * dt, vmin), vmax)
-            gam_new = gam + gamdot * dt
-            sink_frac = (z - floor_m) / (V_new * RJ_FLOOR_TAU_S)
-            gam_floor = -math.asin(min(1.0, max(0.0, sink_frac)))
-            gam_new = min(max(gam_new, gam_floor, -RJ_MAX_GAMMA), RJ_MAX_GAMMA)
-            # Effective rates of this sub-step (after the limits), for a consistent acceleration.
-            vdot, gamdot = (V_new - V) / dt, (gam_new - gam) / dt
-            V, gam = V_new, gam_new
-            phi += phidot * dt
-            psi = (psi + psidot * dt) % (2.0 * math.pi)
-            cgam = cos(gam)
-            x += V * cgam * sin(psi) * dt
-            y += V * cgam * cos(psi) * dt
-            z += V * sin(gam) * dt
-            rec.append((x, y, z, V, psi, gam, phi, vdot, psidot, gamdot, phidot))
-    return np.array(rec, dtype=np.float64)
-
-
-def _chase_path_numba_kernel():  # noqa: ANN202 - a numba dispatcher
-    """`_chase_path_python` compiled with numba (no fast-math: IEEE operations in the same order, the
-    same libm trigonometry, clamps written as the comparisons min/max make), or None without numba."""
-    try:
-        from numba import njit
-    except ImportError:  # pragma: no cover - numba is a dependency
-        return None
-
-    @njit(cache=True)
-    def path(u, x, y, z, V, psi, floor_m, dt, k_in, substeps, bank_gain, max_bank, bank_tau, max_roll_rate,
-             load_span, nmin, nmax, speed_rate, vmin, vmax, floor_tau, max_gamma, g):  # noqa: ANN001, ANN202
-        rec = np.empty((u.shape[0] * substeps + 1, 11))
-        gam = phi = c0 = c1 = c2 = 0.0
-        rec[0, 0], rec[0, 1], rec[0, 2], rec[0, 3], rec[0, 4], rec[0, 5], rec[0, 6] = x, y, z, V, psi, gam, phi
-        rec[0, 7] = rec[0, 8] = rec[0, 9] = rec[0, 10] = 0.0
-        two_pi = 2.0 * math.pi
-        i = 1
-        for k in range(u.shape[0]):
-            u0, u1, u2 = u[k, 0], u[k, 1], u[k, 2]
-            for _ in range(substeps):
-                c0 += (u0 - c0) * k_in
-                c1 += (u1 - c1) * k_in
-                c2 += (u2 - c2) * k_in
-                b = bank_gain * c0  # min(max(b, -1), 1): max keeps b unless -1 > b, min keeps it unless 1 < it
-                if -1.0 > b:
-                    b = -1.0
-                if 1.0 < b:
-                    b = 1.0
-                phi_cmd = b * max_bank
-                phidot = (phi_cmd - phi) / bank_tau
-                if -max_roll_rate > phidot:
-                    phidot = -max_roll_rate
-                if max_roll_rate < phidot:
-                    phidot = max_roll_rate
-                cgam = math.cos(gam)
-                n = cgam / math.cos(phi) + load_span * c1
-                if nmin > n:
-                    n = nmin
-                if nmax < n:
-                    n = nmax
-                gamdot = g * (n * math.cos(phi) - cgam) / V
-                psidot = g * n * math.sin(phi) / (V * cgam)
-                V_new = V + speed_rate * c2 * dt
-                if vmin > V_new:
-                    V_new = vmin
-                if vmax < V_new:
-                    V_new = vmax
-                gam_new = gam + gamdot * dt
-                sink_frac = (z - floor_m) / (V_new * floor_tau)
-                if not sink_frac > 0.0:  # max(0.0, s) is 0.0 unless s > 0.0
-                    sink_frac = 0.0
-                if not sink_frac < 1.0:  # min(1.0, s) is 1.0 unless s < 1.0
-                    sink_frac = 1.0
-                gam_floor = -math.asin(sink_frac)
-                if gam_floor > gam_new:  # max(gam_new, gam_floor, -max_gamma), then min(., max_gamma)
-                    gam_new = gam_floor
-                if -max_gamma > gam_new:
-                    gam_new = -max_gamma
-                if max_gamma < gam_new:
-                    gam_new = max_gamma
-                vdot = (V_new - V) / dt
-                gamdot = (gam_new - gam) / dt
-                V, gam = V_new, gam_new
-                phi += phidot * dt
-                psi = (psi + psidot * dt) % two_pi
-                cgam = math.cos(gam)
-                x += V * cgam * math.sin(psi) * dt
-                y += V * cgam * math.cos(psi) * dt
-                z += V * math.sin(gam) * dt
-                rec[i, 0], rec[i, 1], rec[i, 2], rec[i, 3], rec[i, 4], rec[i, 5] = x, y, z, V, psi, gam
-                rec[i, 6], rec[i, 7], rec[i, 8], rec[i, 9], rec[i, 10] = phi, vdot, psidot, gamdot, phidot
-                i += 1
-        return rec
-
-    return path
-
-
-_CHASE_KERNEL: list = []  # [] until first use, then [compiled kernel or None]
-
-
-def _chase_path_numba(u: np.ndarray, pos0, heading: float, speed: float, floor_m: float) -> Optional[np.ndarray]:  # noqa: ANN001
-    """`_chase_path_python` through the compiled kernel (~30x faster: the loop is most of a Chase
-    reset); None if numba is unavailable or fails, for the caller to fall back."""
-    if not _CHASE_KERNEL:
-        _CHASE_KERNEL.append(_chase_path_numba_kernel())
-    kernel = _CHASE_KERNEL[0]
-    if kernel is None:
-        return None
-    dt = STEP_S / RJ_SUBSTEPS
-    try:
-        return kernel(
-            np.ascontiguousarray(u, dtype=np.float64), float(pos0[0]), float(pos0[1]), float(pos0[2]), float(speed),
-            float(heading), float(floor_m), dt, dt / RJ_INPUT_TAU_S, RJ_SUBSTEPS, RJ_BANK_GAIN, RJ_MAX_BANK,
-            RJ_BANK_TAU_S, RJ_MAX_ROLL_RATE, RJ_LOAD_SPAN_G, RJ_LOAD_RANGE_G[0], RJ_LOAD_RANGE_G[1],
-            RJ_MAX_SPEED_RATE, RJ_SPEED_RANGE_MPS[0], RJ_SPEED_RANGE_MPS[1], RJ_FLOOR_TAU_S, RJ_MAX_GAMMA, G,
-        )
-    except Exception:  # noqa: BLE001 - a numba compile/runtime failure: use the Python loop from now on
-        _CHASE_KERNEL[0] = None
-        return None
-
-
-def _chase_path(u: np.ndarray, pos0, heading: float, speed: float, floor_m: float) -> np.ndarray:  # noqa: ANN001
-    r = _chase_path_numba(u, pos0, heading, speed, floor_m)
-    return r if r is not None else _chase_path_python(u, pos0, heading, speed, floor_m)
-
-
-
-# ----------------------------------------------------------------------------------------------------
 # Initial conditions per task
 
 
 @dataclass
-class _Setup:
+class TaskSetup:
+    """A task's drawn start: EJ's initial condition, RJ's table and the drawn values worth logging."""
+
     ic: InitialCondition
     rj: np.ndarray  # [n_steps * RJ_SUBSTEPS + 1, 18]
     details: dict[str, float] = field(default_factory=dict)
 
 
-def _setup_follow(rng: np.random.Generator) -> _Setup:
+def _setup_follow(rng: np.random.Generator) -> TaskSetup:
     n = MAX_STEPS["follow"]
     h = rng.uniform(*FOLLOW_HEIGHT_M)
     v = rng.uniform(*FOLLOW_SPEED_MPS)
@@ -416,10 +161,10 @@ def _setup_follow(rng: np.random.Generator) -> _Setup:
     pos0 = ahead * fwd + lateral * right + np.array([0.0, 0.0, h + dh])
     ic = InitialCondition(x=0.0, y=0.0, height=h, airspeed=v, heading=psi)
     rj = straight_reference(pos0, (psi + math.pi) % (2.0 * math.pi), v_rj, n)
-    return _Setup(ic, rj, {"rj_speed": v_rj, "rj_ahead_m": ahead, "rj_lateral_m": lateral, "rj_dheight_m": dh})
+    return TaskSetup(ic, rj, {"rj_speed": v_rj, "rj_ahead_m": ahead, "rj_lateral_m": lateral, "rj_dheight_m": dh})
 
 
-def _setup_chase(rng: np.random.Generator) -> _Setup:
+def _setup_chase(rng: np.random.Generator) -> TaskSetup:
     n = MAX_STEPS["chase"]
     h_rj = rng.uniform(*CHASE_HEIGHT_M)
     v_rj = rng.uniform(*CHASE_SPEED_MPS)
@@ -433,11 +178,11 @@ def _setup_chase(rng: np.random.Generator) -> _Setup:
     right = (math.cos(psi), -math.sin(psi))
     pos0 = (behind * fwd[0] + lateral * right[0], behind * fwd[1] + lateral * right[1], h_rj)
     ic = InitialCondition(x=0.0, y=0.0, height=h_rj - dh, airspeed=v, heading=psi)
-    rj = chase_reference(rng, pos0, psi, v_rj, n)
-    return _Setup(ic, rj, {"rj_speed": v_rj, "rj_height_m": h_rj, "behind_m": behind, "lateral_m": lateral})
+    rj = chase_reference(rng, pos0, psi, v_rj, n, CHASE_FLOOR_M)
+    return TaskSetup(ic, rj, {"rj_speed": v_rj, "rj_height_m": h_rj, "behind_m": behind, "lateral_m": lateral})
 
 
-def _setup_land(rng: np.random.Generator) -> _Setup:
+def _setup_land(rng: np.random.Generator) -> TaskSetup:
     n = MAX_STEPS["land"]
     dist = rng.uniform(*LAND_DISTANCE_M)
     x0 = rng.uniform(*LAND_LATERAL_M)
@@ -451,10 +196,10 @@ def _setup_land(rng: np.random.Generator) -> _Setup:
         gamma_offset=gamma_offset, roll=roll,
     )
     rj = static_reference((0.0, 0.0, 0.0), 0.0, LAND_RJ_PITCH_DEG * _DEG, n)
-    return _Setup(ic, rj, {"glide_path_deg": math.degrees(math.atan2(h, dist))})
+    return TaskSetup(ic, rj, {"glide_path_deg": math.degrees(math.atan2(h, dist))})
 
 
-_SETUPS = {"follow": _setup_follow, "chase": _setup_chase, "land": _setup_land}
+TASK_SETUPS = {"follow": _setup_follow, "chase": _setup_chase, "land": _setup_land}
 
 # (heights m, airspeeds m/s, flight paths rad, gear down) that each task's EJ starts are trimmed over.
 TRIM_RANGES: dict[str, tuple[tuple[float, float], tuple[float, float], tuple[float, float], bool]] = {
@@ -528,7 +273,7 @@ class TaskEpisode:
         if not isinstance(rng, np.random.Generator):
             raise JetxError(f"TaskEpisode needs a numpy.random.Generator, got {type(rng).__name__}")
         self.max_steps = MAX_STEPS[task]
-        setup = _SETUPS[task](rng)
+        setup = TASK_SETUPS[task](rng)
         if initial_condition is not None:
             setup.ic = initial_condition
             setup.details = {}  # they described the random start that was replaced

@@ -61,7 +61,8 @@ def evaluate_run(run: str | Path, rollouts: int = 100, fresh: bool = False,
     Returns:
         {'orr', 'median_return_model', 'median_return_oracle', 'median_return_random', 'rollouts', ...}.
     """
-    from jetx.trainer.loop.online import RunLock, load_config
+    from jetx.trainer.loop.lock import run_lock
+    from jetx.trainer.loop.online import load_config
     from jetx.trainer.loop.orr_reference import ReferenceData, dynamics_sha256, fly_rollout
 
     if rollouts < 1:
@@ -118,7 +119,7 @@ def evaluate_run(run: str | Path, rollouts: int = 100, fresh: bool = False,
         "returns_model": ret_model.tolist(),
         "eval_s": time.perf_counter() - t0,
     }
-    if save and not RunLock.held(store_path(run).parent):
+    if save and not run_lock(store_path(run).parent).held():
         try:
             with RunStore.open(run, readonly=False) as w:
                 w.put_artifact(f"eval/{rollouts}", json.dumps(result).encode(), {"created": time.time()})

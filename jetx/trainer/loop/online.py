@@ -43,7 +43,6 @@ Timings and wall-clock timestamps are the only values that differ.
 
 from __future__ import annotations
 
-import fcntl
 import math
 import os
 import time
@@ -54,13 +53,15 @@ from typing import Any, Callable
 import numpy as np
 
 from jetx.errors import JetxError
+from jetx.jsonable import to_jsonable
+from jetx.trainer.flight.task_names import check_task
 from jetx.trainer.loop import metrics as M
-from jetx.trainer.loop.annotators import ask
+from jetx.trainer.loop.annotators import ANY_HUMAN, PeopleFactory, ask, check_annotator
+from jetx.trainer.loop.lock import run_lock
 from jetx.trainer.loop.store import RunStore, store_path
 from jetx.trainer.flight.trajectory import Trajectory
 
 MODELS = ("tree", "tree-var", "nn", "oracle")
-TASKS = ("follow", "chase", "land")
 CONFIG_KEY = "train"  # the run store's config holds {"train": asdict(TrainConfig), ...}
 
 
@@ -132,8 +133,7 @@ class TrainConfig:
     annotator: str = "oracle"
 
     def __post_init__(self) -> None:
-        if self.task not in TASKS:
-            raise JetxError(f"unknown task {self.task!r}; tasks are: {', '.join(TASKS)}")
+        check_task(self.task)
         if self.model not in MODELS:
             raise JetxError(f"unknown model {self.model!r}; models are: {', '.join(MODELS)}")
         if not isinstance(self.episodes, int) or self.episodes < 1:
@@ -166,9 +166,7 @@ class TrainConfig:
             raise JetxError("planner_elites must not exceed planner_candidates")
         if self.eval_trajectories < 2:
             raise JetxError(f"eval_trajectories must be >= 2, got {self.eval_trajectories}")
-        if self.annotator not in ("oracle", "human"):
-            from jetx.label.answers import check_annotator
-
+        if self.annotator not in ("oracle", ANY_HUMAN):
             check_annotator(self.annotator)  # a person's name: letters, digits, '-', '_'
 
     @property
@@ -320,60 +318,12 @@ class TrainResult:
     timings: dict[str, float] = field(default_factory=dict)
 
 
-class RunLock:
-    """An exclusive advisory lock on ``RUN/train.lock`` so two processes never train one run.
-
-    flock locks vanish with their process, so a SIGKILLed run never leaves a stale lock behind.
-    """
-
-    def __init__(self, run_dir: Path) -> None:
-        self.path = Path(run_dir) / "train.lock"
-        self._fh: Any = None
-
-    def acquire(self) -> None:
-        """Take the lock or raise JetxError naming the process that holds it."""
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fh = open(self.path, "a+")
-        try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            fh.seek(0)
-            holder = fh.read().strip() or "another process"
-            fh.close()
-            raise JetxError(f"{self.path.parent}: already being trained by pid {holder}")
-        fh.seek(0)
-        fh.truncate()
-        fh.write(str(os.getpid()))
-        fh.flush()
-        self._fh = fh
-
-    def release(self) -> None:
-        """Drop the lock."""
-        if self._fh is not None:
-            fcntl.flock(self._fh, fcntl.LOCK_UN)
-            self._fh.close()
-            self._fh = None
-
-    @staticmethod
-    def held(run_dir: Path) -> bool:
-        """Whether some live process holds the run's lock."""
-        path = Path(run_dir) / "train.lock"
-        if not path.exists():
-            return False
-        with open(path, "a+") as fh:
-            try:
-                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                return True
-            fcntl.flock(fh, fcntl.LOCK_UN)
-        return False
-
-
 class _Loop:
     """State of one training process over a run store (built by `train` / `resume`)."""
 
     def __init__(self, store: RunStore, cfg: TrainConfig, progress: ProgressFn | None,
-                 reference_progress: Callable[[str, int, int], None] | None) -> None:
+                 reference_progress: Callable[[str, int, int], None] | None,
+                 people: PeopleFactory | None) -> None:
         import torch
 
         from jetx.trainer.flight.oracles import PreferenceOracle
@@ -382,10 +332,11 @@ class _Loop:
         torch.set_num_threads(cfg.torch_threads)
         if cfg.annotator == "oracle":
             self.annotator: Any = PreferenceOracle(cfg.task, beta=cfg.beta, gamma=cfg.gamma, epsilon=cfg.epsilon)
+        elif people is not None:
+            self.annotator = people(store, cfg.annotator)
         else:
-            from jetx.label.human import HumanAnnotator
-
-            self.annotator = HumanAnnotator(store, cfg.annotator)
+            raise JetxError(f"annotator {cfg.annotator!r} is a person: the loop needs a way to ask people "
+                            "(`jetx train` connects `jetx label` sessions)")
         self.reference = self._reference(reference_progress)
         self.trajs: list[Trajectory] = store.trajectories()
         prefs = store.preferences()
@@ -425,7 +376,7 @@ class _Loop:
 
     def episode(self, e: int) -> dict[str, Any]:
         """Run episode `e` (1-based) and commit it; returns its metrics."""
-        from jetx.trainer.pets.agent import make_policy
+        from jetx.trainer.pets.policies import make_policy
         from jetx.trainer.loop.orr_reference import dynamics_for, planner_config
         from jetx.trainer.flight.tasks import fly_episode
 
@@ -487,7 +438,7 @@ class _Loop:
             tree = model if cfg.model in ("tree", "tree-var") else None
             blob = model.to_bytes(optimizer=False) if cfg.model == "nn" else None
             self.store.add_update(e, cfg.model, tree=tree, model_blob=blob, loss_01=row.get("loss_01"),
-                                  loss_nll=row.get("loss_nll"), fit_s=t_fit, info=_jsonable(fit_info))
+                                  loss_nll=row.get("loss_nll"), fit_s=t_fit, info=to_jsonable(fit_info))
             if cfg.model == "nn":
                 self.store.put_artifact("nn_state", model.to_bytes(optimizer=True), {"update": e, "episode": e})
             self.store.put_metrics(e, row)
@@ -524,21 +475,8 @@ class _Loop:
         }
 
 
-def _jsonable(obj: Any) -> Any:
-    """numpy scalars/arrays inside dicts and lists as plain Python (for JSON columns)."""
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
-    return obj
-
-
 def _run(store: RunStore, cfg: TrainConfig, run_dir: Path, progress: ProgressFn | None,
-         reference_progress: Callable[[str, int, int], None] | None) -> TrainResult:
+         reference_progress: Callable[[str, int, int], None] | None, people: PeopleFactory | None) -> TrainResult:
     t_start, wall_start = time.perf_counter(), time.time()
     done = _check_consistent(store, cfg)
     store.set_status("running")
@@ -560,7 +498,7 @@ def _run(store: RunStore, cfg: TrainConfig, run_dir: Path, progress: ProgressFn 
 
     try:
         check_dynamics(store, cfg)
-        loop = _Loop(store, cfg, progress, reference_progress)
+        loop = _Loop(store, cfg, progress, reference_progress, people)
         t_setup = time.perf_counter() - t_start
         for e in range(done + 1, cfg.episodes + 1):
             last = loop.episode(e)
@@ -625,20 +563,25 @@ def _prefs_after(cfg: TrainConfig, episodes: int) -> int:
 
 
 def train(cfg: TrainConfig, run_dir: str | Path, progress: ProgressFn | None = None,
-          reference_progress: Callable[[str, int, int], None] | None = None) -> TrainResult:
-    """Start a new run in `run_dir` (JetxError if one exists there) and train it to the end."""
+          reference_progress: Callable[[str, int, int], None] | None = None,
+          people: PeopleFactory | None = None) -> TrainResult:
+    """Start a new run in `run_dir` (JetxError if one exists there) and train it to the end.
+
+    `people` builds the annotator when ``cfg.annotator`` names people ('human' or a person); the oracle
+    needs none.
+    """
     from jetx.versions import versions
 
     run_dir = Path(run_dir)
     if store_path(run_dir).exists():
         raise JetxError(f"{run_dir}: a run already exists there (continue it with --resume {run_dir})")
-    lock = RunLock(run_dir)
+    lock = run_lock(run_dir)
     lock.acquire()
     try:
         store = RunStore.create(run_dir, {CONFIG_KEY: cfg.to_dict(), "task": cfg.task, "model": cfg.model,
                                           "seed": cfg.seed, "kind": "online", "versions": versions()})
         with store:
-            return _run(store, cfg, run_dir, progress, reference_progress)
+            return _run(store, cfg, run_dir, progress, reference_progress, people)
     finally:
         lock.release()
 
@@ -667,7 +610,8 @@ def check_overrides(cfg: TrainConfig, overrides: dict[str, Any]) -> None:
 
 
 def resume(run_dir: str | Path, overrides: dict[str, Any] | None = None, progress: ProgressFn | None = None,
-           reference_progress: Callable[[str, int, int], None] | None = None) -> TrainResult:
+           reference_progress: Callable[[str, int, int], None] | None = None,
+           people: PeopleFactory | None = None) -> TrainResult:
     """Continue a killed or stopped run from its last committed episode.
 
     Args:
@@ -677,7 +621,7 @@ def resume(run_dir: str | Path, overrides: dict[str, Any] | None = None, progres
     """
     path = store_path(run_dir)
     run_dir = path.parent
-    lock = RunLock(run_dir)
+    lock = run_lock(run_dir)
     store = RunStore.open(path, readonly=False)  # checks that it is a jetx run of a known schema
     with store:
         cfg = load_config(store)
@@ -686,7 +630,7 @@ def resume(run_dir: str | Path, overrides: dict[str, Any] | None = None, progres
         try:
             if store.status == "finished" and _check_consistent(store, cfg) == cfg.episodes:
                 return TrainResult(run_dir, cfg, cfg.episodes, cfg.episodes, "finished", store.last_metrics())
-            return _run(store, cfg, run_dir, progress, reference_progress)
+            return _run(store, cfg, run_dir, progress, reference_progress, people)
         finally:
             lock.release()
 

@@ -229,7 +229,7 @@ def dynamics_sha256(task: str, path: str | None) -> str | None:
 def fly_rollout(task: str, agent: str, k: int, planner: dict[str, Any], reward_model: Any = None,
                 dynamics: str | None = None) -> Trajectory:
     """Reference / evaluation rollout k of `agent` ('oracle', 'random' or 'model' with `reward_model`)."""
-    from jetx.trainer.pets.agent import make_policy
+    from jetx.trainer.pets.policies import make_policy
     from jetx.trainer.flight.tasks import fly_episode
 
     rng = np.random.default_rng([ROLLOUT_SEED_BASE, int(k), AGENT_CODES[agent]])
@@ -246,7 +246,7 @@ def evalset_noise(noise_max: float, k: int) -> float:
 
 def fly_evalset_trajectory(settings: ReferenceSettings, k: int) -> tuple[Trajectory, float]:
     """Evaluation-dataset trajectory k and its action-noise std."""
-    from jetx.trainer.pets.agent import make_policy
+    from jetx.trainer.pets.policies import make_policy
     from jetx.trainer.flight.tasks import fly_episode
 
     sigma = evalset_noise(settings.noise_max, k)

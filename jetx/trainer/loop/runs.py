@@ -59,7 +59,8 @@ def find_runs(folder: str | Path) -> list[Path]:
 def summarise(run_dir: Path) -> RunSummary:
     """The state of one run (never raises for a bad store: it becomes an 'error' row)."""
     from jetx.trainer.loop.evaluate import stored_evaluation
-    from jetx.trainer.loop.online import RunLock, load_config
+    from jetx.trainer.loop.lock import run_lock
+    from jetx.trainer.loop.online import load_config
 
     try:
         with RunStore.open(run_dir, readonly=True) as store:
@@ -68,7 +69,7 @@ def summarise(run_dir: Path) -> RunSummary:
             status = store.status
             if done >= cfg.episodes and status == "finished":
                 status = "finished"
-            elif RunLock.held(run_dir):
+            elif run_lock(run_dir).held():
                 status = "running"
             elif status == "running":
                 status = "interrupted"

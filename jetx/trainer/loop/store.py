@@ -464,7 +464,7 @@ class RunStore:
             raise JetxError(f"{self.path.parent}: the run has no reward-model updates yet")
         number = n if number is None else int(number)
         if not 1 <= number <= n:
-            raise JetxError(f"update {number} does not exist: valid updates are 1..{n}")
+            raise JetxError(f"update {number} does not exist in {self.path.parent}: valid updates are 1..{n}")
         row = self._conn.execute(
             "SELECT id, episode, model_kind, model_json, model_blob, n_leaves, loss_01, loss_nll, "
             "fit_s, info FROM updates ORDER BY id LIMIT 1 OFFSET ?", (number - 1,),
@@ -474,12 +474,26 @@ class RunStore:
 
     def reward_tree(self, update: int | None = None) -> RewardTree:
         """The reward tree of an update (default the last); JetxError for runs without trees."""
+        up, tree = self.tree_for(update, required=True)
+        assert tree is not None
+        return tree
+
+    def tree_for(self, update: int | None = None, required: bool = False) -> tuple[Update | None, RewardTree | None]:
+        """(update, its reward tree) for `update` (default the last), as every reader of runs picks it.
+
+        With `required` False and no update asked for, a run without updates gives (None, None) and a
+        last update that is not a tree (an NN run) gives (that update, None); otherwise JetxError: no
+        updates yet, an update out of range (listing the valid ones), or an update that is not a tree.
+        """
+        if self.n_updates == 0 and update is None and not required:
+            return None, None
         up = self.update(update)
         if up.model_json is None:
-            raise JetxError(
-                f"{self.path.parent}: update {up.number} is a '{up.model_kind}' model, not a reward tree"
-            )
-        return RewardTree.from_json(up.model_json, source=f"{self.path} update {up.number}")
+            if update is None and not required:
+                return up, None
+            raise JetxError(f"{self.path.parent}: update {up.number} is a '{up.model_kind}' model, which has no "
+                            "rules to explain (not a reward tree; train with --model tree or tree-var)")
+        return up, RewardTree.from_json(up.model_json, source=f"{self.path} update {up.number}")
 
     # -- metrics -------------------------------------------------------------------------------------
 

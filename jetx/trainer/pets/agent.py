@@ -7,11 +7,7 @@ candidates' predicted transitions (s_h, s_{h+1}) go through `jetx.trainer.flight
 model's ``predict`` on torch tensors, batched over candidates and horizon steps (paper eq.
 pets_action_sequence_eval). The first action is executed, and the agent re-plans at the next step.
 
-``make_policy(name, task, rng, reward_model=None)`` builds the three policies the experiments need:
-
-* ``random``: uniform actions (`jetx.trainer.flight.tasks.RandomPolicy`), the denominator of the oracle regret ratio;
-* ``oracle``: PETS on the task's true oracle reward (`OracleReward`);
-* ``learnt``: PETS on a given reward model (a reward tree, the NN baseline, ...).
+Policies by name are built by `jetx.trainer.pets.policies.make_policy`.
 """
 
 from __future__ import annotations
@@ -27,9 +23,6 @@ from jetx.trainer.pets.dynamics import DynamicsEnsemble, load_dynamics
 from jetx.trainer.flight.features import FEATURE_NAMES, features, trajectory_features
 from jetx.trainer.pets.planner import CEMPlanner, ModelObjective, PlanInfo, PlannerConfig
 from jetx.trainer.flight.state import ACTION_DIM, STATE_DIM
-
-POLICIES: tuple[str, ...] = ("random", "oracle", "learnt")
-
 
 class PetsAgent:
     """Model-predictive control with CEM through a dynamics ensemble on a reward model.
@@ -136,41 +129,4 @@ def pretrained_dynamics(task: str) -> DynamicsEnsemble:
     return _cached_dynamics(task)
 
 
-def make_policy(
-    name: str,
-    task: str,
-    rng: np.random.Generator,
-    reward_model: Any = None,
-    config: PlannerConfig | None = None,
-    dynamics: DynamicsEnsemble | None = None,
-) -> Any:
-    """Build the policy ``name`` ('random', 'oracle' or 'learnt') for ``task``.
-
-    Args:
-        name: policy name, one of POLICIES.
-        task: 'follow', 'chase' or 'land'.
-        rng: the policy's random generator (never a global one).
-        reward_model: required for 'learnt'; ignored otherwise.
-        config: planner settings for the PETS policies (default: the paper's).
-        dynamics: ensemble to plan with (default: the pretrained one of ``task``).
-
-    Raises:
-        JetxError: unknown policy or task, 'learnt' without a reward model, missing or stale dynamics.
-    """
-    from jetx.trainer.reward.models import OracleReward
-    from jetx.trainer.flight.tasks import TASKS, RandomPolicy
-
-    if task not in TASKS:
-        raise JetxError(f"unknown task {task!r}; tasks are: {', '.join(TASKS)}")
-    if name == "random":
-        return RandomPolicy(rng)
-    if name not in POLICIES:
-        raise JetxError(f"unknown policy {name!r}; policies are: {', '.join(POLICIES)}")
-    if name == "learnt" and reward_model is None:
-        raise JetxError("policy 'learnt' needs a reward model (a reward tree or NN)")
-    model = OracleReward(task) if name == "oracle" else reward_model
-    dyn = dynamics if dynamics is not None else pretrained_dynamics(task)
-    return PetsAgent(dyn, model, rng, config, name=name)
-
-
-__all__ = ["POLICIES", "PetsAgent", "make_policy", "pretrained_dynamics"]
+__all__ = ["PetsAgent", "pretrained_dynamics"]

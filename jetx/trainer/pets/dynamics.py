@@ -652,7 +652,7 @@ def _task_setup_probe(task: str) -> dict[str, Any]:
 
     from jetx.trainer.flight import tasks
 
-    setup = tasks._SETUPS[task](np.random.default_rng(20240601))
+    setup = tasks.TASK_SETUPS[task](np.random.default_rng(20240601))
     ic = {k: round(float(v), 6) for k, v in asdict(setup.ic).items()}
     rj = np.round(np.asarray(setup.rj)[:: tasks.RJ_SUBSTEPS], 3)
     return {"ic": ic, "rj": rj.tolist()}
@@ -660,7 +660,7 @@ def _task_setup_probe(task: str) -> dict[str, Any]:
 
 def sim_config(task: str) -> dict[str, Any]:
     """The simulator settings a dynamics model of ``task`` depends on (see `sim_fingerprint`)."""
-    from jetx.trainer.flight import sim, tasks
+    from jetx.trainer.flight import reference_jet, sim, task_names, tasks
 
     return {
         "aircraft": "f16",
@@ -668,7 +668,8 @@ def sim_config(task: str) -> dict[str, Any]:
         "action_dim": ACTION_DIM,
         "task": task,
         "sim_constants": _module_constants(sim),
-        "task_constants": _module_constants(tasks),
+        "task_constants": {**_module_constants(reference_jet), **_module_constants(task_names),
+                           **_module_constants(tasks)},
         "action_mapping": _action_mapping_probe(),
         "task_probe": _task_setup_probe(task),
     }
@@ -677,7 +678,7 @@ def sim_config(task: str) -> dict[str, Any]:
 def sim_fingerprint(task: str) -> dict[str, Any]:
     """{"hash": sha256 hex, "config": dict} of the simulator configuration of ``task``.
 
-    What goes in: every UPPER_CASE constant of `jetx.trainer.flight.sim` and `jetx.trainer.flight.tasks` (FDM time
+    What goes in: every UPPER_CASE constant of `jetx.trainer.flight.sim`, `.tasks` and `.reference_jet` (FDM time
     step, frames per step, envelope limits, initial-condition ranges, reference-jet limits, episode
     lengths), the action mapping (probed by running `EgoJet.apply` on recording nodes) and the task's
     initial condition and reference-jet track for one fixed seed (probed from its setup function, pure

@@ -141,7 +141,8 @@ def collect_random(task: str, n_transitions: int, seed: int, progress: Callable[
     (the simulator should never produce one; counted in the episode loop only).
     """
     from jetx.trainer.flight.policies import policy_rng
-    from jetx.trainer.flight.tasks import RandomPolicy, fly_episode
+    from jetx.trainer.flight.policies import RandomPolicy
+    from jetx.trainer.flight.tasks import fly_episode
 
     trajs = []
     total, i = 0, 0
@@ -353,10 +354,9 @@ def pretrain(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     from jetx.trainer.pets.dynamics import default_weights_path
-    from jetx.trainer.flight.tasks import TASKS
+    from jetx.trainer.flight.task_names import check_task
 
-    if task not in TASKS:
-        raise JetxError(f"unknown task {task!r}; tasks are: {', '.join(TASKS)}")
+    check_task(task)
     config = config or TrainConfig()
     model_config = model_config or DynamicsConfig()
     out = Path(out) if out is not None else default_weights_path(task)
@@ -473,7 +473,7 @@ def pretrain_command(
     project's shared 2-core machines two OpenMP threads ran training 6-20x *slower* than one whenever
     other processes were busy (threads wait on each other); on an idle many-core machine pass more.
     """
-    from jetx.trainer.flight.tasks import check_task
+    from jetx.trainer.flight.task_names import check_task
 
     task = check_task(task)
     if transitions < 1000:

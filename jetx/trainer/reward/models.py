@@ -11,7 +11,8 @@ from typing import Protocol, Sequence, runtime_checkable
 
 from jetx.trainer.arrays import Array
 from jetx.trainer.flight.features import FEATURE_NAMES
-from jetx.trainer.flight.oracles import ORACLE_FEATURES, check_task, reward
+from jetx.trainer.flight.oracles import ORACLE_FEATURES, reward
+from jetx.trainer.flight.task_names import check_task
 
 
 @runtime_checkable

@@ -37,6 +37,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from jetx.errors import JetxError
+from jetx.jsonable import to_jsonable
 
 SCHEMA = "jetx.reward_tree"
 SCHEMA_VERSION = 1
@@ -454,7 +455,7 @@ class RewardTree:
                 }
                 for leaf, p in sorted(self.provenance.items())
             },
-            "fit_info": _jsonable(self.fit_info),
+            "fit_info": to_jsonable(self.fit_info),
         }
 
     def to_json(self, indent: int | None = None) -> str:
@@ -534,22 +535,6 @@ class RewardTree:
 
 def _is_torch(x: Any) -> bool:
     return type(x).__module__.startswith("torch")
-
-
-def _jsonable(obj: Any) -> Any:
-    """Convert numpy scalars/arrays inside fit_info to plain JSON values (non-finite floats -> None)."""
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        f = float(obj)
-        return f if math.isfinite(f) else None
-    return obj
 
 
 def iter_leaf_nodes(tree: RewardTree) -> Iterable[tuple[int, int]]:

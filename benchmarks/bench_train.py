@@ -13,7 +13,7 @@ labels, the refit, the metrics and the per-episode transaction.
 Prints one line per 10 episodes, then a summary, and as the last line one JSON object:
     {"run_s", "cpu_s", "settings": {...}, "split": {"fly_s", "label_s", "fit_s", "metrics_s", "commit_s", "setup_s"},
      "per_episode_s": {...}, "last": {...final metrics...}, "machine": {"cpus", "loadavg_start", "loadavg_end"}}
-Goal (issue 5): the full paper-scale run (200 episodes, 1000 preferences, 0-1 tree, Chase) in at most
+Goal: the full paper-scale run (200 episodes, 1000 preferences, 0-1 tree, Chase) in at most
 5 minutes on 2 CPU cores. The load average is printed because a shared machine slows every figure.
 """
 

@@ -38,7 +38,7 @@ def version() -> None:
         typer.echo(f"{name} {ver}")
 
 
-# --- flight core (issue 2) -------------------------------------------------------------------------
+# --- flight core ----------------------------------------------------------------------------------
 
 
 @app.command("fly")
@@ -66,7 +66,7 @@ def demo_cmd(
     demo_command(seed)
 
 
-# --- reward trees (issue 3) ------------------------------------------------------------------------
+# --- reward trees ---------------------------------------------------------------------------------
 
 
 @app.command("fit")
@@ -108,7 +108,7 @@ def score_cmd(
     score_command(tree, trajectories, out, per_step)
 
 
-# --- PETS agent (issue 4) --------------------------------------------------------------------------
+# --- PETS agent -----------------------------------------------------------------------------------
 
 
 @app.command("pretrain")
@@ -144,7 +144,7 @@ def pretrain_cmd(
                                 max_minutes, threads, init, activation))
 
 
-# --- online learning: train / eval / runs (issue 5) -------------------------------------------------
+# --- online learning: train / eval / runs ---------------------------------------------------------
 
 
 @app.command("train")
@@ -205,7 +205,7 @@ def runs_cmd(
     runs_command(folder, as_json)
 
 
-# --- explanations (issue 6) ------------------------------------------------------------------------
+# --- explanations ---------------------------------------------------------------------------------
 
 
 @app.command("explain")
@@ -245,7 +245,7 @@ def explain_cmd(
     ))
 
 
-# --- tree diagrams and reports (issue 7) -----------------------------------------------------------
+# --- tree diagrams and reports --------------------------------------------------------------------
 
 
 @app.command("tree")
@@ -288,7 +288,7 @@ def report_cmd(
     typer.echo(f"wrote {path}")
 
 
-# --- 3D viewers (issue 8) --------------------------------------------------------------------------
+# --- 3D viewers -----------------------------------------------------------------------------------
 
 
 @app.command("view")
@@ -331,7 +331,7 @@ def replay_cmd(
     typer.echo(f"wrote {path}" if path is not None else "sent to the Rerun viewer")
 
 
-# --- sweeps (issue 10) -----------------------------------------------------------------------------
+# --- sweeps ---------------------------------------------------------------------------------------
 
 
 @app.command("sweep")
@@ -372,7 +372,7 @@ def sweep_report_cmd(
         typer.echo(f"wrote {path}")
 
 
-# --- labelling sessions and experts (issue 9) ------------------------------------------------------
+# --- labelling sessions and experts ---------------------------------------------------------------
 
 
 @app.command("label")

@@ -51,6 +51,7 @@ from jetx.label.queue import DEFAULT_K_BATCH, MODES, Pair, build_queue, pair_key
 from jetx.trainer.loop.store import RunStore, store_path
 from jetx.trainer.flight.trajectory import Trajectory
 from jetx.viz.mesh import JET_LENGTH_M, jet_mesh
+from jetx.viz.playback import move_camera, playback_frames
 from jetx.viz.paths import (
     RJ_SAMPLES_PER_STEP,
     SCENE_UNIT_M,
@@ -747,29 +748,25 @@ class LabelApp:
             plot.title = f"{title} ({unit}) · A {va} · B {vb}"
 
     def _playback_loop(self) -> None:
-        last = time.perf_counter()
         last_gui = 0.0
-        while not self._stop.wait(1.0 / max(self.fps, 1.0)):
-            now = time.perf_counter()
-            dt, last = now - last, now
-            with self._lock:
-                shown = self._shown
-                if not self._playing or shown is None:
-                    continue
-                t = self._t + dt * self._speed
-                if t >= shown.t_max:
-                    if self._loop_cb.value:
-                        t = 0.0
-                    else:
-                        t = shown.t_max
-                        self._playing = False
-                        self._play_btn.label = "Play  [P]"
-                self._set_time(t)
-                # The slider and the strip follow at a few Hz: every GUI update re-renders the side panel.
-                if now - last_gui >= 1.0 / SLIDER_HZ or not self._playing:
-                    last_gui = now
-                    self._push_slider(t)
-                    self._update_strip()
+        for now, dt in playback_frames(self._stop, self._lock, lambda: self.fps):
+            shown = self._shown
+            if not self._playing or shown is None:
+                continue
+            t = self._t + dt * self._speed
+            if t >= shown.t_max:
+                if self._loop_cb.value:
+                    t = 0.0
+                else:
+                    t = shown.t_max
+                    self._playing = False
+                    self._play_btn.label = "Play  [P]"
+            self._set_time(t)
+            # The slider and the strip follow at a few Hz: every GUI update re-renders the side panel.
+            if now - last_gui >= 1.0 / SLIDER_HZ or not self._playing:
+                last_gui = now
+                self._push_slider(t)
+                self._update_strip()
 
     def _poll_loop(self) -> None:
         while not self._stop.wait(self.poll_s):
@@ -830,17 +827,11 @@ class LabelApp:
         if shown is None:
             return
         if mode == "Overview":
-            self._move_camera(client, *pair_camera(shown.ext, float(client.camera.aspect or 1.6)))
+            move_camera(client, *pair_camera(shown.ext, float(client.camera.aspect or 1.6)))
         elif mode == "Top":
-            self._move_camera(client, *top_camera(shown.ext, float(client.camera.fov)))
+            move_camera(client, *top_camera(shown.ext, float(client.camera.fov)))
         elif mode.startswith("Chase"):
             self._update_chasers()
-
-    def _move_camera(self, client: Any, pos: np.ndarray, look: np.ndarray) -> None:
-        with client.atomic():
-            client.camera.up_direction = (0.0, 0.0, 1.0)
-            client.camera.position = tuple(float(v) for v in pos)
-            client.camera.look_at = tuple(float(v) for v in look)
 
     def _update_chasers(self) -> None:
         """Keep every client in a chase mode behind its jet at the current time."""
@@ -854,7 +845,7 @@ class LabelApp:
                 continue
             view, off = (shown.a, np.zeros(3)) if mode == "Chase A" else (shown.b, shown.offset)
             pos, look = chase_camera(view.ej.position(self._t), view.ej.fwd[view.step_at(self._t)], dist_km)
-            self._move_camera(clients[cid], pos + off, look + off)
+            move_camera(clients[cid], pos + off, look + off)
 
 
 # -- the whole session -----------------------------------------------------------------------------

@@ -44,7 +44,7 @@ _EXPORTS = {
     "partition_plot": "jetx.viz.plots",
     "reward_timeline": "jetx.viz.plots",
     "build_report": "jetx.viz.report",
-    # 3D viewers (issue 8): web viewer, Rerun and Tacview replays
+    # 3D viewers: web viewer, Rerun and Tacview replays
     "load_run_view": "jetx.viz.run_data",
     "RunView": "jetx.viz.run_data",
     "TrajView": "jetx.viz.run_data",

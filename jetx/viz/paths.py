@@ -16,7 +16,7 @@ from typing import Sequence
 import numpy as np
 
 from jetx.viz.geometry import JetTrack
-from jetx.viz.palette import leaf_colors, return_colors
+from jetx.viz.colors import leaf_colors, return_colors
 from jetx.viz.run_data import RunView, TrajView
 
 SCENE_UNIT_M = 1000.0

@@ -28,7 +28,7 @@ import numpy as np
 
 from jetx.errors import JetxError
 from jetx.viz.mesh import jet_mesh
-from jetx.viz.palette import leaf_color, leaf_colors
+from jetx.viz.colors import leaf_color, leaf_colors
 from jetx.viz.paths import RUNWAY_LENGTH_M, RUNWAY_THRESHOLD_Y_M, RUNWAY_WIDTH_M
 from jetx.viz.run_data import RunView, TrajView
 from jetx.viz.step_text import TrajText

@@ -35,7 +35,8 @@ import numpy as np
 from jetx.errors import JetxError
 from jetx.viz.glb import line_segments_glb, srgb_to_linear
 from jetx.viz.mesh import JET_LENGTH_M, jet_mesh
-from jetx.viz.palette import hex_color, leaf_color, return_colors
+from jetx.viz.colors import hex_color, leaf_color, return_colors
+from jetx.viz.playback import move_camera, playback_frames
 from jetx.viz.paths import (
     COLOR_MODES,
     RUNWAY_LENGTH_M,
@@ -577,32 +578,26 @@ class Viewer:
             self._story_md.content = "no reward tree: no story"
 
     def _playback_loop(self) -> None:
-        last = time.perf_counter()
         last_slider = 0.0
-        while not self._stop.wait(1.0 / max(self.fps, 1.0)):
-            with self._lock:
-                # Clock read under the lock: time spent waiting for it (a filter change rebuilding the
-                # paths) must not turn into a jump of the playback.
-                now = time.perf_counter()
-                dt, last = min(now - last, 0.25), now
-                traj = self._selected
-                if not self._playing or traj is None:
-                    continue
-                t = self._t + dt * self._speed
-                if t >= traj.length:
-                    if self._loop_cb.value:
-                        t = 0.0
-                    else:
-                        t = float(traj.length)
-                        self._playing = False
-                        self._play_btn.label = "Play"
-                self._set_time(t)
-                self.frames_sent += 1
-                # The slider follows at a few Hz only: every GUI update re-renders the side panel in the
-                # browser, which would cost more than the 3D frame itself.
-                if now - last_slider >= 1.0 / SLIDER_HZ or not self._playing:
-                    last_slider = now
-                    self._push_slider(t)
+        for now, dt in playback_frames(self._stop, self._lock, lambda: self.fps):
+            traj = self._selected
+            if not self._playing or traj is None:
+                continue
+            t = self._t + dt * self._speed
+            if t >= traj.length:
+                if self._loop_cb.value:
+                    t = 0.0
+                else:
+                    t = float(traj.length)
+                    self._playing = False
+                    self._play_btn.label = "Play"
+            self._set_time(t)
+            self.frames_sent += 1
+            # The slider follows at a few Hz only: every GUI update re-renders the side panel in the
+            # browser, which would cost more than the 3D frame itself.
+            if now - last_slider >= 1.0 / SLIDER_HZ or not self._playing:
+                last_slider = now
+                self._push_slider(t)
 
     def _push_slider(self, t: float) -> None:
         """Show t on the time slider without re-running `_set_time` through its callback."""
@@ -636,15 +631,9 @@ class Viewer:
             target = [self._selected] if self._selected is not None else self._shown
             ext = extent(target or self.run.trajectories, include_runway=self.run.task == "land")
             pos, look = top_camera(ext, float(client.camera.fov))
-            self._move_camera(client, pos, look)
+            move_camera(client, pos, look)
         elif mode == "Chase":
             self._update_cameras()
-
-    def _move_camera(self, client: Any, pos: np.ndarray, look: np.ndarray) -> None:
-        with client.atomic():
-            client.camera.up_direction = (0.0, 0.0, 1.0)
-            client.camera.position = tuple(float(v) for v in pos)
-            client.camera.look_at = tuple(float(v) for v in look)
 
     def _update_cameras(self) -> None:
         """Move every client in chase mode behind EJ at the current time."""
@@ -660,7 +649,7 @@ class Viewer:
         for cid in chasers:
             client = clients.get(cid)
             if client is not None:
-                self._move_camera(client, pos, look)
+                move_camera(client, pos, look)
 
 
 def serve(run: str | Path, update: int | None = None, host: str = "127.0.0.1", port: int = 8080,

@@ -244,7 +244,7 @@ def _features_one(a: list, b: list) -> list:
     Every operation is the array code's, in the same order, on Python floats (IEEE doubles like numpy's),
     and the 20 arctangents go through numpy's own arctan2 in one call (its SIMD kernel is not libm's
     atan2 and differs from it in the last bit), so the result equals the array code's bit for bit;
-    tests/test_features.py checks it to rounding over many random and degenerate states. It exists
+    tests/trainer/flight/test_features.py checks it to rounding over many random and degenerate states. It exists
     because the ~100 numpy calls of the array code on 2-element arrays cost ~10x the arithmetic.
     """
     L = LENGTH_UNIT_M
@@ -428,7 +428,7 @@ def trajectory_features(states: Array, dim: int = -2) -> Array:
 # The same arithmetic as the array code of `features` (operation for operation where it matters for
 # rounding), arranged for torch: per-state quantities once per state of a time axis, grouped so that
 # one kernel serves many values, and views instead of per-component indexing (each torch op costs ~1 us
-# of dispatch, more than its arithmetic on a planner batch). tests/test_features.py checks it against
+# of dispatch, more than its arithmetic on a planner batch). tests/trainer/flight/test_features.py checks it against
 # the numpy code.
 
 # State components the features read, gathered component-first in one copy (`_features_torch`):

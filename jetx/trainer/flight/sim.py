@@ -296,7 +296,7 @@ class EgoJet:
 
     Everything else is reset by JSBSim's ``ResetToInitialConditions``. So an episode is a pure
     function of its initial conditions and actions, bit for bit, whatever the FDM flew before, as the
-    seeded determinism and Gymnasium's checker require (tests/test_sim.py flies random histories
+    seeded determinism and Gymnasium's checker require (tests/trainer/flight/test_sim.py flies random histories
     against fresh FDMs). `_recondition` checks that the CG and the flaps came out exactly 0; if not,
     and for other JSBSim versions, after a diverged flight or a trimmer run, a fresh FDM is loaded
     instead. Re-use makes a reset ~0.2 ms instead of ~4.5 ms. Only what EgoJet itself writes into
@@ -449,7 +449,7 @@ class EgoJet:
         # velocity vector, setting an Euler angle keeps the body velocity, setting gamma keeps alpha and
         # the bank), so the result of each assignment depends on the ones before it. This order ends with
         # every one of them as given whatever the previous episode left, and the second pass makes that
-        # independent of the starting IC (tests/test_sim.py: a reused jet equals a fresh one bitwise).
+        # independent of the starting IC (tests/trainer/flight/test_sim.py: a reused jet equals a fresh one bitwise).
         for _ in range(2):
             fdm["ic/vt-fps"] = airspeed / FT
             fdm["ic/alpha-rad"] = alpha
@@ -627,7 +627,7 @@ class EgoJet:
 
 # Trim table: grid spacing of (height m, airspeed m/s, flight path rad) per gear position. The trim
 # variables are smooth in all three (alpha ~ 1 / (rho V^2)); at this spacing multilinear interpolation
-# is within ~1e-4 rad of alpha and ~1e-3 of the throttle of a direct trim (tests/test_sim.py).
+# is within ~1e-4 rad of alpha and ~1e-3 of the throttle of a direct trim (tests/trainer/flight/test_sim.py).
 TRIM_GRID: dict[bool, tuple[float, float, float]] = {
     False: (500.0, 10.0, math.radians(1.5)),  # gear up: cruise, 1-4 km, 180-260 m/s
     True: (50.0, 5.0, math.radians(1.5)),  # gear down: approach, 50-200 m, 85-105 m/s

@@ -6,7 +6,7 @@ All functions are pure and take plain arrays, so they can be checked on hand-bui
   median random-agent return). 0 = as good as planning on the true reward, 1 = as bad as random; lower is
   better and negative values beat the oracle agent.
 * `loss_01`: the fraction of non-tie preferences (p != 0.5) whose direction the model's predicted returns
-  get wrong; equal predicted returns count as wrong (as in tree growth, issue 3). Random guessing gives 0.5.
+  get wrong; equal predicted returns count as wrong (as in tree growth). Random guessing gives 0.5.
 * `loss_nll`: mean Bradley-Terry NLL (nats) of the soft labels under sigmoid(G_a - G_b), temperature 1.
 * `pearson`: Pearson correlation of per-step predicted rewards with the oracle's, on the evaluation dataset
   (Figure 4 d).

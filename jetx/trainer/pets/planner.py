@@ -3,7 +3,7 @@
 Paper section "Model-based RL Algorithm" (eq. pets_action_sequence_eval): in state s, search for the H
 actions maximising the predicted return sum_h gamma^h R(phi(s_h, a_h, s_{h+1})) through the learnt dynamics,
 execute the first action, re-plan next step. `PlannerConfig` holds the paper's settings (and, where the paper
-is silent, what the authors' code did; see ../shared/reference/original-implementation-facts.md, "PETS").
+is silent, what the authors' published code did; docs/pets.md lists each such choice).
 
 One CEM iteration: sample ``candidates`` sequences [N, H, 4] from independent Gaussians truncated to the
 action bounds [-1, 1] (exact inverse-CDF sampling), score them, take the ``elites`` best and move the

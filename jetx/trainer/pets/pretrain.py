@@ -36,7 +36,7 @@ from jetx.trainer.flight.state import ACTION_DIM, STATE_DIM, STATE_GROUPS
 
 
 @dataclass(frozen=True)
-class TrainConfig:
+class PretrainConfig:
     """Pretraining settings (defaults: the paper's budget and the authors' optimiser).
 
     Attributes:
@@ -210,7 +210,7 @@ def train_ensemble(
     model: DynamicsEnsemble,
     train: Transitions,
     val: Transitions,
-    config: TrainConfig,
+    config: PretrainConfig,
     progress: Callable[[int, dict[str, float]], None] | None = None,
     keep_normalisation: bool = False,
 ) -> TrainResult:
@@ -324,7 +324,7 @@ def prediction_errors(model: DynamicsEnsemble, data: Transitions, horizons: Sequ
 def pretrain(
     task: str,
     out: str | Path | None = None,
-    config: TrainConfig | None = None,
+    config: PretrainConfig | None = None,
     model_config: DynamicsConfig | None = None,
     data: Transitions | None = None,
     data_path: str | Path | None = None,
@@ -357,7 +357,7 @@ def pretrain(
     from jetx.trainer.flight.task_names import check_task
 
     check_task(task)
-    config = config or TrainConfig()
+    config = config or PretrainConfig()
     model_config = model_config or DynamicsConfig()
     out = Path(out) if out is not None else default_weights_path(task)
     console = console or Console(stderr=True)
@@ -386,7 +386,7 @@ def _sigterm_as_interrupt() -> Any:
     return signal.signal(signal.SIGTERM, handler)
 
 
-def _pretrain(task: str, out: Path, config: TrainConfig, model_config: DynamicsConfig, data: Transitions | None,
+def _pretrain(task: str, out: Path, config: PretrainConfig, model_config: DynamicsConfig, data: Transitions | None,
               data_path: str | Path | None, dtype: torch.dtype, console: Any, columns: tuple, t0: float,
               init: str | Path | None = None) -> tuple[DynamicsEnsemble, dict[str, Any]]:
     from jetx.trainer.pets.dynamics import load_dynamics
@@ -494,7 +494,7 @@ def pretrain_command(
         if threads < 1:
             raise JetxError(f"--threads must be >= 1, got {threads}")
         torch.set_num_threads(threads)
-    cfg = TrainConfig(transitions=transitions, steps=steps, batch=batch, patience=patience, seed=seed,
+    cfg = PretrainConfig(transitions=transitions, steps=steps, batch=batch, patience=patience, seed=seed,
                       max_seconds=None if max_minutes is None else 60.0 * max_minutes)
     model_cfg = DynamicsConfig(probabilistic=not deterministic, activation=activation)
     model, meta = pretrain(task, out, cfg, model_cfg, data_path=data, init=init)
@@ -515,5 +515,5 @@ def pretrain_command(
     return "\n".join(lines)
 
 
-__all__ = ["TrainConfig", "Transitions", "collect_random", "split_episodes", "train_ensemble", "prediction_errors",
+__all__ = ["PretrainConfig", "Transitions", "collect_random", "split_episodes", "train_ensemble", "prediction_errors",
            "pretrain", "pretrain_command", "TrainResult", "sim_fingerprint", "ACTION_DIM", "STATE_DIM"]

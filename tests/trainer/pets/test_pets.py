@@ -1,4 +1,4 @@
-"""PETS agent: dynamics ensemble, weights files, CEM planner and agents (issue 4).
+"""PETS agent: dynamics ensemble, weights files, CEM planner and agents.
 
 Tiny ensembles (a few units, quickly trained on synthetic data) stand in for the pretrained ones, so the
 whole file runs in seconds; the shipped weights are checked only if present.
@@ -22,7 +22,7 @@ from jetx.trainer.pets.dynamics import (
     save_dynamics,
 )
 from jetx.trainer.pets.planner import CEMPlanner, ModelObjective, PlannerConfig, truncated_normal
-from jetx.trainer.pets.pretrain import TrainConfig, Transitions, split_episodes, train_ensemble
+from jetx.trainer.pets.pretrain import PretrainConfig, Transitions, split_episodes, train_ensemble
 from jetx.trainer.flight.state import EJ_FWD, EJ_UP, RJ_FWD, RJ_UP, STATE_DIM
 
 TINY = DynamicsConfig(n_members=3, hidden=16, n_hidden_layers=2)
@@ -72,7 +72,7 @@ def trained_tiny() -> tuple[DynamicsEnsemble, Transitions, Transitions, object]:
     data = _synthetic_transitions()
     train, val = split_episodes(data, 0.2, seed=0)
     model = DynamicsEnsemble(TINY, seed=0)
-    cfg = TrainConfig(steps=400, batch=64, eval_every=100, patience=0, lr=3e-3)
+    cfg = PretrainConfig(steps=400, batch=64, eval_every=100, patience=0, lr=3e-3)
     result = train_ensemble(model, train, val, cfg)
     return model, train, val, result
 
@@ -216,7 +216,7 @@ def test_deterministic_members_train_with_mse():
     train, val = split_episodes(data, 0.2, seed=1)
     cfg = DynamicsConfig(n_members=2, hidden=16, n_hidden_layers=2, probabilistic=False)
     model = DynamicsEnsemble(cfg, seed=1)
-    res = train_ensemble(model, train, val, TrainConfig(steps=200, batch=32, eval_every=50, patience=0, lr=3e-3))
+    res = train_ensemble(model, train, val, PretrainConfig(steps=200, batch=32, eval_every=50, patience=0, lr=3e-3))
     assert res.history[-1]["val_mse"] < res.history[0]["val_mse"]
     mean, logvar = model.forward_normalised(torch.zeros(2, 3, cfg.in_dim))
     assert logvar is None and mean.shape == (2, 3, STATE_DIM)
@@ -504,7 +504,7 @@ def test_pretrain_on_given_data_writes_a_loadable_file_with_errors(tmp_path):
 
     data = _synthetic_transitions(n_episodes=12)
     out = tmp_path / "dyn.pt"
-    cfg = TrainConfig(steps=60, batch=32, eval_every=20, patience=0)
+    cfg = PretrainConfig(steps=60, batch=32, eval_every=20, patience=0)
     model, meta = pretrain("follow", out, cfg, TINY, data=data)
     loaded = load_dynamics("follow", out)
     assert loaded.meta["steps_done"] == 60 and loaded.meta["stop_reason"] == "steps"
@@ -529,7 +529,7 @@ def test_training_stops_on_a_plateau():
     train, val = split_episodes(data, 0.2, seed=0)
     model = DynamicsEnsemble(TINY, seed=0)
     # an impossible improvement threshold: every check after the first is "no progress"
-    res = train_ensemble(model, train, val, TrainConfig(steps=10_000, batch=16, eval_every=10, patience=3,
+    res = train_ensemble(model, train, val, PretrainConfig(steps=10_000, batch=16, eval_every=10, patience=3,
                                                         min_improvement=0.99))
     assert res.stop_reason == "plateau" and res.steps_done == 40
 

@@ -23,13 +23,13 @@ from jetx.viz.geometry import (
 )
 from jetx.viz.glb import line_segments_glb, read_line_segments_glb, srgb_to_linear
 from jetx.viz.mesh import jet_mesh, parse_obj
-from jetx.viz.palette import leaf_color, leaf_colors, return_colors
+from jetx.viz.colors import leaf_color, leaf_colors, return_colors
 from jetx.viz.paths import PathCache, grid_segments, extent, simplify, simplified_segments, return_ranges
 from jetx.viz.run_data import load_run_view
 from jetx.viz.sample_run import make_sample_run
 from jetx.viz.step_text import TrajText
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")

@@ -1,7 +1,7 @@
 """`jetx explain` end to end on a small run store built here, with a text snapshot.
 
 The snapshot (tests/snapshots/explain_run.txt) is the text of every kind of explanation of the fixture run.
-After an intended change of the text, regenerate it with `JETX_UPDATE_SNAPSHOTS=1 pytest tests/test_explain_cli.py`
+After an intended change of the text, regenerate it with `JETX_UPDATE_SNAPSHOTS=1 pytest tests/explain/test_explain_cli.py`
 and review the diff.
 """
 
@@ -16,7 +16,7 @@ import pytest
 import explain_fixture as fx
 from jetx.cli import main
 
-SNAPSHOT = Path(__file__).parent / "snapshots" / "explain_run.txt"
+SNAPSHOT = Path(__file__).parents[1] / "snapshots" / "explain_run.txt"
 COMMANDS = [
     ["run"],
     ["run", "--leaf", "3"],

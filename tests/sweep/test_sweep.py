@@ -88,7 +88,7 @@ def test_one_at_a_time_expansion_shares_the_base_point(tmp_path):
 
 @pytest.mark.parametrize("name, runs", [("table1", 90), ("sensitivity", 480), ("tiny", 8), ("land-mini", 18)])
 def test_shipped_specs_expand_to_the_papers_studies(name, runs, capsys):
-    path = Path(__file__).resolve().parent.parent / "sweeps" / f"{name}.toml"
+    path = Path(__file__).resolve().parents[2] / "sweeps" / f"{name}.toml"
     spec = load_spec(path)
     plans = spec.plans()
     assert len(plans) == runs and len({p.name for p in plans}) == runs

@@ -1,7 +1,7 @@
 """Human-driven training: the real online loop (`jetx train --annotator ...`) waits for people's answers,
 survives a SIGKILL while it waits without losing an answer, and keeps other experts' answers apart.
 
-Like tests/test_online.py this flies the real JSBSim Chase task with the shipped PETS dynamics and a
+Like tests/trainer/loop/test_online.py this flies the real JSBSim Chase task with the shipped PETS dynamics and a
 cheap planner; the "people" answer through the same library calls the web page makes.
 """
 

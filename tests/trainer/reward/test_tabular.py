@@ -13,7 +13,7 @@ import pytest
 from jetx.cli import main
 from jetx.trainer.reward.tree import RewardTree
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[3]
 EXAMPLE_T = ROOT / "examples" / "tiny_trajectories.csv"
 EXAMPLE_P = ROOT / "examples" / "tiny_preferences.csv"
 

@@ -1,0 +1,38 @@
+"""What the two viser apps (`jetx view` and `jetx label`) share to play a flight: the frame clock and
+moving a client's camera."""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any, Callable, ContextManager, Iterator
+
+import numpy as np
+
+# A frame that comes late (the machine was busy, or a GUI callback held the lock) advances the flight by
+# at most this much, so playback slows down instead of jumping.
+MAX_FRAME_DT_S = 0.25
+
+
+def playback_frames(stop: threading.Event, lock: ContextManager[Any], fps: Callable[[], float]
+                    ) -> Iterator[tuple[float, float]]:
+    """(now, dt) every 1 / fps() s until `stop` is set, the body of the caller's loop running with `lock` held.
+
+    The clock is read under the lock: time spent waiting for it (a filter change rebuilding the paths)
+    must not turn into a jump of the playback; dt (seconds of wall time since the last frame) is capped
+    at MAX_FRAME_DT_S.
+    """
+    last = time.perf_counter()
+    while not stop.wait(1.0 / max(fps(), 1.0)):
+        with lock:
+            now = time.perf_counter()
+            dt, last = min(now - last, MAX_FRAME_DT_S), now
+            yield now, dt
+
+
+def move_camera(client: Any, pos: np.ndarray, look: np.ndarray) -> None:
+    """Put a viser client's camera at `pos` looking at `look` (scene units), z up, in one update."""
+    with client.atomic():
+        client.camera.up_direction = (0.0, 0.0, 1.0)
+        client.camera.position = tuple(float(v) for v in pos)
+        client.camera.look_at = tuple(float(v) for v in look)

@@ -16,9 +16,10 @@ new session continues where the last one stopped. All tabs of one annotator show
 Nothing on the page names a trajectory, its episode, its return or the reward tree's opinion: a label
 should reflect the flights only (the ids are in the collapsed "Details" folder for the curious).
 
-Layout of the process: one `LabelApp` (a viser server on 127.0.0.1, an ephemeral port) per annotator,
-and `jetx.label.proxy.TokenProxy` on the public ``host:port`` routing each browser to its annotator and,
-off loopback, checking the per-session token. While a `jetx train --annotator human` loop waits on
+Layout of the process: one `LabelApp` (a viser server on a private Unix socket, `jetx.web.backend`) per
+annotator, and `jetx.label.proxy.TokenProxy` on the public ``host:port`` as the only listener: it refuses
+requests from other sites (`jetx.web.guard`), routes each browser to its annotator and, in token mode,
+checks the per-session token. While a `jetx train --annotator human` loop waits on
 labels, its pairs come first in the queue and the page says so; when they are answered it says that it
 waits for the loop to fly the next episode.
 
@@ -31,7 +32,6 @@ others, write to one run safely (WAL, BEGIN IMMEDIATE, 30 s busy timeout).
 from __future__ import annotations
 
 import contextlib
-import io
 import math
 import signal
 import threading
@@ -47,6 +47,7 @@ from jetx.trainer.loop.annotators import ANY_HUMAN, check_annotator
 from jetx.errors import JetxError
 from jetx.label import answers as A
 from jetx.label.proxy import Route, TokenProxy, new_token
+from jetx.web.backend import PrivateViser, log_callback_error
 from jetx.label.queue import DEFAULT_K_BATCH, MODES, Pair, build_queue, pair_key
 from jetx.trainer.loop.store import RunStore, store_path
 from jetx.trainer.flight.trajectory import Trajectory
@@ -199,24 +200,21 @@ class _Shown:
 
 
 class LabelApp:
-    """One annotator's labelling page over a run: a viser server on 127.0.0.1 (see the module docstring).
+    """One annotator's labelling page over a run: a viser server on a private Unix socket (see the module
+    docstring); `backend` is the socket's path, for the proxy.
 
     Args:
         run_dir: the run folder.
         annotator: who answers (a valid name, see `jetx.label.answers.check_annotator`).
         mode: queue mode, 'online' or 'all' (`jetx.label.queue`).
         budget: cap on this annotator's answers in the run (None: no cap).
-        port: the viser port (0: any free one; the proxy is what browsers talk to).
         fps: playback updates per second.
         poll_s: how often the store is checked for changes made elsewhere.
         min_answer_s: answers this soon after a pair appears are ignored (double clicks).
     """
 
     def __init__(self, run_dir: str | Path, annotator: str, mode: str = "online", budget: int | None = None,
-                 port: int = 0, fps: float = DEFAULT_FPS, poll_s: float = 1.0,
-                 min_answer_s: float = MIN_ANSWER_S) -> None:
-        import viser
-
+                 fps: float = DEFAULT_FPS, poll_s: float = 1.0, min_answer_s: float = MIN_ANSWER_S) -> None:
         self.run_dir = store_path(run_dir).parent
         self.annotator = check_annotator(annotator)
         if mode not in MODES:
@@ -258,11 +256,10 @@ class LabelApp:
         self._last_done = -1
         self.answers_this_session = 0
 
-        with contextlib.redirect_stdout(io.StringIO()):  # viser prints a banner; the session prints its own
-            self.server = viser.ViserServer(host="127.0.0.1", port=port, label=f"jetx label: {annotator}",
-                                            verbose=False)
+        self._backend = PrivateViser(f"jetx label: {annotator}", name=f"jetx label: {annotator}")
+        self.server = self._backend.server
+        self.backend = self._backend.socket_path
         try:
-            self.port = int(self.server.get_port())
             self._build_scene()
             self._build_gui()
             self.server.on_client_connect(self._on_connect)
@@ -271,7 +268,7 @@ class LabelApp:
                 self._tidy()
                 self._refresh(force=True)
         except BaseException:
-            self.server.stop()
+            self._backend.stop()
             raise
         self._threads = [threading.Thread(target=self._playback_loop, name="jetx-label-playback", daemon=True),
                          threading.Thread(target=self._poll_loop, name="jetx-label-poll", daemon=True)]
@@ -287,8 +284,7 @@ class LabelApp:
         self._stop.set()
         for th in self._threads:
             th.join(timeout=5.0)
-        with contextlib.redirect_stdout(io.StringIO()):
-            self.server.stop()
+        self._backend.stop()
 
     @contextlib.contextmanager
     def _store(self, readonly: bool = True) -> Iterator[RunStore]:
@@ -486,7 +482,8 @@ class LabelApp:
             cmd.on_trigger(g(lambda _, fn=fn: fn()))
 
     def _guarded(self, fn: Callable[[Any], None]) -> Callable[[Any], None]:
-        """Run a callback under the session lock; a bad answer becomes a message, not a dead thread."""
+        """Run a callback under the session lock; a bad answer becomes a message, not a dead thread, and a
+        browser event the page cannot apply one log line (`jetx.web.backend.log_callback_error`)."""
 
         def run(event: Any) -> None:
             with self._lock:
@@ -494,6 +491,8 @@ class LabelApp:
                     fn(event)
                 except JetxError as exc:
                     self._say(f"not saved: {exc}")
+                except Exception as exc:
+                    log_callback_error(f"jetx label: {self.annotator}", exc)
 
         return run
 
@@ -901,7 +900,7 @@ class LabelSession:
             for name in names:
                 self.apps[name] = LabelApp(self.run_dir, name, mode=mode, budget=budget, **app_options)
             self.tokens = {name: new_token() for name in names}
-            routes = [Route(name, self.tokens[name] if self.require_token else name, app.port)
+            routes = [Route(name, self.tokens[name] if self.require_token else name, app.backend)
                       for name, app in self.apps.items()]
             self.proxy = TokenProxy(host, port, routes, self.require_token, title=f"jetx label: {self.run_dir.name}")
             self.proxy.start()

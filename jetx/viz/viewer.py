@@ -8,8 +8,11 @@ legend, filters (leaf visited, return range, episode range), playback (trajector
 pause, speed), the active rule / leaf / rewards / nested-program line at the current time, the whole
 story, and camera presets (chase behind EJ, top view, free).
 
-Safety: the server binds to 127.0.0.1 unless told otherwise (another host prints a warning, since the
-viewer has no authentication); the run is read once, read-only, and never written.
+Safety: the page is served by `jetx.web.proxy.GuardedProxy` on 127.0.0.1 unless told otherwise (another
+host prints a warning, since the viewer has no authentication), which refuses requests from other sites
+(`jetx.web.guard`: ``Host`` and ``Origin`` must be this server's) and checks what browsers send; viser
+itself listens on a private Unix socket (`jetx.web.backend`). The run is read once, read-only, and never
+written.
 
 Concurrency: viser runs GUI callbacks on its own threads and playback runs on one more, so every change
 of viewer state happens under one re-entrant lock.
@@ -17,8 +20,6 @@ of viewer state happens under one re-entrant lock.
 
 from __future__ import annotations
 
-import contextlib
-import io
 import ipaddress
 import math
 import signal
@@ -58,6 +59,8 @@ from jetx.viz.paths import (
 )
 from jetx.viz.run_data import RunView, TrajView, load_run_view
 from jetx.viz.step_text import TrajText, fmt_reward
+from jetx.web.backend import PrivateViser, log_callback_error
+from jetx.web.proxy import GuardedProxy
 
 DEFAULT_FPS = 30.0  # playback updates per second sent to the browser (viser renders on demand)
 SLIDER_HZ = 4.0  # time-slider updates per second during playback
@@ -84,19 +87,17 @@ def is_loopback(host: str) -> bool:
 
 
 def check_port_free(host: str, port: int) -> None:
-    """JetxError (one line) if `host:port` cannot be listened on; port 0 (any free port) always passes.
+    """JetxError (one line) if `host:port` cannot be listened on (port 0, any free port: if `host` cannot).
 
-    viser would silently move to the next free port, which would print a URL the user did not ask for,
-    so the port is tried here first.
+    Tried before the pages are built, so a busy port or an unknown host fails at once.
     """
-    if port == 0:
-        return
-    if not 1 <= port <= 65535:
-        raise JetxError(f"port {port} is outside 1..65535")
+    if not 0 <= port <= 65535:
+        raise JetxError(f"--port {port} is outside 0..65535")
     try:
-        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
-    except socket.gaierror as exc:
-        raise JetxError(f"cannot listen on {host}:{port}: unknown host ({exc.strerror})") from None
+        infos = socket.getaddrinfo(host or None, port, type=socket.SOCK_STREAM)
+    except (socket.gaierror, UnicodeError) as exc:
+        why = getattr(exc, "strerror", None) or str(exc)
+        raise JetxError(f"cannot listen on {host}:{port}: unknown host ({why})") from None
     family, _, _, _, addr = infos[0]
     with socket.socket(family, socket.SOCK_STREAM) as s:
         s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server will
@@ -158,8 +159,6 @@ class Viewer:
 
     def __init__(self, run: RunView, host: str = "127.0.0.1", port: int = 8080,
                  traj: int | None = None, leaf: int | None = None, fps: float = DEFAULT_FPS) -> None:
-        import viser
-
         if not run.trajectories:
             raise JetxError(f"{run.run_dir}: the run has no trajectories to show yet")
         first = run.traj(traj) if traj is not None else None
@@ -190,12 +189,13 @@ class Viewer:
         self.n_path_segments = 0
         self.frames_sent = 0  # playback ticks that moved the jets (the benchmark reads it)
 
-        with contextlib.redirect_stdout(io.StringIO()):  # viser prints its own banner; `serve` prints ours
-            self.server = viser.ViserServer(host=host, port=port, label=f"jetx: {run.run_dir.name}", verbose=False)
+        self._backend = PrivateViser(f"jetx: {run.run_dir.name}", name="jetx view")
+        self.server = self._backend.server
         try:
-            self.port = int(self.server.get_port())
-            if port != 0 and self.port != port:  # lost a race for the port after the check above
-                raise JetxError(f"cannot listen on {host}:{port}: already in use (pick another --port)")
+            self._proxy = GuardedProxy(host, port, backend=self._backend.socket_path, title="jetx view",
+                                       name="jetx view")
+            self._proxy.start()
+            self.port = self._proxy.port
             self._build_scene()
             self._build_gui()
             if leaf is not None:
@@ -207,7 +207,9 @@ class Viewer:
             self.server.on_client_connect(self._on_connect)
             self.server.on_client_disconnect(self._on_disconnect)
         except BaseException:
-            self.server.stop()
+            if hasattr(self, "_proxy"):
+                self._proxy.stop()
+            self._backend.stop()
             raise
         self._thread = threading.Thread(target=self._playback_loop, name="jetx-view-playback", daemon=True)
         self._thread.start()
@@ -227,7 +229,8 @@ class Viewer:
             return
         self._stop.set()
         self._thread.join(timeout=5.0)
-        self.server.stop()
+        self._proxy.stop()
+        self._backend.stop()
 
     def __enter__(self) -> "Viewer":
         return self
@@ -365,11 +368,15 @@ class Viewer:
         self._apply_filters()
 
     def _guarded(self, fn: Callable[[Any], None]) -> Callable[[Any], None]:
-        """Run a GUI callback under the viewer lock (callbacks arrive on viser's worker threads)."""
+        """Run a GUI callback under the viewer lock (callbacks arrive on viser's worker threads); a browser
+        event the viewer cannot apply costs one log line."""
 
         def run(event: Any) -> None:
             with self._lock:
-                fn(event)
+                try:
+                    fn(event)
+                except Exception as exc:
+                    log_callback_error("jetx view", exc)
 
         return run
 

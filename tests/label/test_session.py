@@ -44,17 +44,17 @@ def raw_request(port: int, target: str, websocket: bool = False) -> str:
 
 
 def test_routing_decisions():
-    open_ = TokenProxy("127.0.0.1", 0, [Route("alice", "alice", 1), Route("bob", "bob", 2)], require_token=False)
+    open_ = TokenProxy("127.0.0.1", 0, [Route("alice", "alice", "/a"), Route("bob", "bob", "/b")], require_token=False)
     assert b"303" in open_.decide("/?annotator=bob").response and b"/l/bob/" in open_.decide("/?annotator=bob").response
     assert b"Label as" in open_.decide("/").response  # two annotators: an index page
     d = open_.decide("/l/alice/some/asset.js?x=1")
-    assert d.route.annotator == "alice" and d.target == "/some/asset.js?x=1"
+    assert d.route_name == "alice" and d.target == "/some/asset.js?x=1"
     assert open_.decide("/l/alice").target == "/"  # the websocket URL of the page /l/alice/
     assert open_.decide("/l/carol/").refused
-    gated = TokenProxy("0.0.0.0", 0, [Route("alice", "tokA", 1), Route("bob", "tokB", 2)], require_token=True)
+    gated = TokenProxy("0.0.0.0", 0, [Route("alice", "tokA", "/a"), Route("bob", "tokB", "/b")], require_token=True)
     for target in ("/", "/?annotator=alice", "/?token=nope", "/l/alice/", "/favicon.ico", "/l//"):
         assert gated.decide(target).refused, target
-    assert gated.decide("/l/tokB/").route.annotator == "bob"  # the token alone says who is labelling
+    assert gated.decide("/l/tokB/").route_name == "bob"  # the token alone says who is labelling
     assert b"/l/tokA/" in gated.decide("/?token=tokA").response
     assert gated.entry_url(gated.routes[0], host="10.1.2.3") == "http://10.1.2.3:0/?token=tokA"
 
@@ -74,7 +74,7 @@ def test_token_is_required_for_the_page_and_the_websocket(sample_run):
         page = urllib.request.urlopen(session.urls()["alice"], timeout=10)
         assert page.status == 200 and page.url.endswith(f"/l/{tok}/") and b"<html" in page.read(2000)
         assert session.proxy.refused >= 6
-        assert session.proxy.decide(f"/l/{session.tokens['bob']}/").route.annotator == "bob"
+        assert session.proxy.decide(f"/l/{session.tokens['bob']}/").route_name == "bob"
 
 
 def test_answers_skip_undo_and_restart_from_python(sample_run, tmp_path):

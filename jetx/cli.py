@@ -14,6 +14,7 @@ from typing import Optional
 import typer
 
 from jetx.errors import JetxError
+from jetx.limits import MAX_COUNT, MAX_EPISODES, MAX_LEAVES, MAX_PREFS, MAX_ROLLOUTS, SEED_MAX
 
 app = typer.Typer(
     name="jetx",
@@ -46,7 +47,7 @@ def fly_cmd(
     task: str = typer.Option("chase", "--task", help="follow, chase or land."),
     policy: str = typer.Option("random", "--policy", help="random, or oracle (PETS on the oracle reward; "
                                "needs `jetx pretrain`)."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the initial conditions and the policy, 0 <= seed < 2**32."),
+    seed: int = typer.Option(0, "--seed", min=0, max=SEED_MAX, help="Seed of the initial conditions and the policy, 0 <= seed < 2**32."),
     csv_file: Optional[Path] = typer.Option(None, "--csv", help="Also write every step (state, action, "
                                             "features, oracle reward) to this CSV file."),
 ) -> None:
@@ -58,7 +59,7 @@ def fly_cmd(
 
 @app.command("demo")
 def demo_cmd(
-    seed: int = typer.Option(0, "--seed", help="Seed of every episode, 0 <= seed < 2**32."),
+    seed: int = typer.Option(0, "--seed", min=0, max=SEED_MAX, help="Seed of every episode, 0 <= seed < 2**32."),
 ) -> None:
     """Fly one random-policy episode of each task; one line each: steps, return, end reason, min altitude."""
     from jetx.trainer.commands.fly import demo_command
@@ -77,11 +78,11 @@ def fit_cmd(
                                      "(P(a preferred to b); 0.5 = tie) and optionally annotator."),
     out: Path = typer.Option(..., "--out", help="Where to write the tree JSON."),
     split: str = typer.Option("0-1", "--split", help="Growth criterion: 0-1 (the paper's) or var (CART baseline)."),
-    alpha: float = typer.Option(2.5e-3, "--alpha", help="Pruning penalty per leaf on the fractional 0-1 loss."),
-    max_leaves: int = typer.Option(100, "--max-leaves", help="Leaf limit of growth."),
+    alpha: float = typer.Option(2.5e-3, "--alpha", min=0.0, help="Pruning penalty per leaf on the fractional 0-1 loss."),
+    max_leaves: int = typer.Option(100, "--max-leaves", min=1, max=MAX_LEAVES, help="Leaf limit of growth."),
     features: Optional[str] = typer.Option(None, "--features", help="Comma-separated feature columns "
                                            "(default: every numeric column besides traj and t)."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the return-estimation start (the fit is deterministic)."),
+    seed: int = typer.Option(0, "--seed", min=0, max=SEED_MAX, help="Seed of the return-estimation start (the fit is deterministic)."),
     sign: str = typer.Option("positive", "--sign", help="Common sign of the estimated returns: positive or "
                              "negative (use negative when every reward is a penalty)."),
     annotator: Optional[str] = typer.Option(None, "--annotator", help="Use only this annotator's preferences "
@@ -114,9 +115,9 @@ def score_cmd(
 @app.command("pretrain")
 def pretrain_cmd(
     task: str = typer.Option(..., "--task", help="Task whose dynamics to learn: follow, chase or land."),
-    transitions: int = typer.Option(100_000, "--transitions", help="Uniform-random transitions to collect."),
-    steps: int = typer.Option(100_000, "--steps", help="Gradient steps per ensemble member (early stop allowed)."),
-    batch: int = typer.Option(256, "--batch", help="Minibatch size."),
+    transitions: int = typer.Option(100_000, "--transitions", min=2, max=MAX_COUNT, help="Uniform-random transitions to collect."),
+    steps: int = typer.Option(100_000, "--steps", min=1, max=MAX_COUNT, help="Gradient steps per ensemble member (early stop allowed)."),
+    batch: int = typer.Option(256, "--batch", min=1, max=1 << 20, help="Minibatch size."),
     out: Optional[Path] = typer.Option(None, "--out", help="Weights file (default jetx/assets/dynamics_<task>.pt)."),
     data: Optional[Path] = typer.Option(
         None, "--data", help="Transitions cache (.npz): read if it exists, else written after collecting."
@@ -125,13 +126,13 @@ def pretrain_cmd(
         False, "--deterministic", help="Deterministic members (MSE) instead of Gaussian ones (NLL)."
     ),
     patience: int = typer.Option(
-        10, "--patience", help="Stop after this many validation checks (every 1000 steps) without gain; 0: never."
+        10, "--patience", min=0, max=1_000_000, help="Stop after this many validation checks (every 1000 steps) without gain; 0: never."
     ),
-    seed: int = typer.Option(0, "--seed", help="Seed of the data collection, initialisation and minibatches."),
+    seed: int = typer.Option(0, "--seed", min=0, max=SEED_MAX, help="Seed of the data collection, initialisation and minibatches."),
     max_minutes: Optional[float] = typer.Option(
         None, "--max-minutes", help="Stop training after this long, keeping the best weights (Ctrl-C does too)."
     ),
-    threads: int = typer.Option(1, "--threads", help="Torch threads (1 is fastest on a busy 2-core machine)."),
+    threads: int = typer.Option(1, "--threads", min=1, max=1024, help="Torch threads (1 is fastest on a busy 2-core machine)."),
     init: Optional[Path] = typer.Option(None, "--init", help="Continue training from this weights file."),
     activation: str = typer.Option(
         "relu", "--activation", help="Hidden nonlinearity: relu (authors' code, shipped files), leaky_relu or silu."
@@ -151,16 +152,16 @@ def pretrain_cmd(
 def train_cmd(
     task: Optional[str] = typer.Option(None, "--task", help="follow, chase or land (default chase)."),
     model: Optional[str] = typer.Option(None, "--model", help="tree (0-1 splits), tree-var, nn or oracle (default tree)."),
-    episodes: Optional[int] = typer.Option(None, "--episodes", help="Online episodes N_max (default 200)."),
-    prefs: Optional[int] = typer.Option(None, "--prefs", help="Preference budget K_max (default 1000)."),
-    seed: Optional[int] = typer.Option(None, "--seed", help="Run seed (default 0)."),
+    episodes: Optional[int] = typer.Option(None, "--episodes", min=1, max=MAX_EPISODES, help="Online episodes N_max (default 200)."),
+    prefs: Optional[int] = typer.Option(None, "--prefs", min=0, max=MAX_PREFS, help="Preference budget K_max (default 1000)."),
+    seed: Optional[int] = typer.Option(None, "--seed", min=0, max=SEED_MAX, help="Run seed (default 0)."),
     run: Optional[str] = typer.Option(None, "--run", help="Run folder (default runs/TASK-MODEL-SEED)."),
     resume_dir: Optional[str] = typer.Option(None, "--resume", help="Continue the killed run in this folder."),
     beta: Optional[float] = typer.Option(None, "--beta", help="Oracle Bradley-Terry temperature (default 0)."),
     gamma: Optional[float] = typer.Option(None, "--gamma", help="Oracle myopic discount (default 1)."),
     epsilon: Optional[float] = typer.Option(None, "--epsilon", help="Oracle mistake probability (default 0)."),
     alpha: Optional[float] = typer.Option(None, "--alpha", help="Tree size penalty per leaf (default 0.0025)."),
-    max_leaves: Optional[int] = typer.Option(None, "--max-leaves", help="Tree size limit (default 100)."),
+    max_leaves: Optional[int] = typer.Option(None, "--max-leaves", min=1, max=MAX_LEAVES, help="Tree size limit (default 100)."),
     dynamics: Optional[str] = typer.Option(
         None, "--dynamics", help="Dynamics weights from jetx pretrain --out (default: the task's shipped ones)."),
     config: Optional[str] = typer.Option(
@@ -183,7 +184,7 @@ def train_cmd(
 @app.command("eval")
 def eval_cmd(
     run: str = typer.Argument(..., help="A run folder made by jetx train."),
-    rollouts: int = typer.Option(100, "--rollouts", help="Episodes per agent (model, oracle, random)."),
+    rollouts: int = typer.Option(100, "--rollouts", min=1, max=MAX_ROLLOUTS, help="Episodes per agent (model, oracle, random)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
     fresh: bool = typer.Option(False, "--fresh", help="Fly the oracle and random agents again instead of reusing "
                                "the run's reference rollouts (same numbers, slower)."),
@@ -211,17 +212,17 @@ def runs_cmd(
 @app.command("explain")
 def explain_cmd(
     target: Path = typer.Argument(..., help="A run folder (jetx train) or a tree JSON (jetx fit)."),
-    update: Optional[int] = typer.Option(None, "--update", help="Which update of a run (default the last)."),
-    leaf: Optional[int] = typer.Option(None, "--leaf", help="Trace this leaf's reward to its trajectories."),
+    update: Optional[int] = typer.Option(None, "--update", min=1, help="Which update of a run (default the last)."),
+    leaf: Optional[int] = typer.Option(None, "--leaf", min=1, help="Trace this leaf's reward to its trajectories."),
     compare: Optional[tuple[int, int]] = typer.Option(
         None, "--compare", help="Two leaves: the preferences that make one worth more than the other."
     ),
-    traj: Optional[int] = typer.Option(None, "--traj", help="Tell this trajectory's story as a nested program."),
-    t: Optional[int] = typer.Option(None, "--t", help="With --traj: explain this timestep."),
+    traj: Optional[int] = typer.Option(None, "--traj", min=0, help="Tell this trajectory's story as a nested program."),
+    t: Optional[int] = typer.Option(None, "--t", min=0, help="With --traj: explain this timestep."),
     counterfactual: bool = typer.Option(
         False, "--counterfactual", help="With --traj and --t: the smallest changes that would score more."
     ),
-    max_changes: int = typer.Option(2, "--max-changes", help="Counterfactuals: features changed at most."),
+    max_changes: int = typer.Option(2, "--max-changes", min=1, max=5, help="Counterfactuals: features changed at most."),
     trajectories: Optional[Path] = typer.Option(
         None, "--trajectories", help="With a tree JSON: the trajectories file (CSV or Parquet) it was fitted on."
     ),
@@ -254,7 +255,7 @@ def tree_cmd(
     out: Optional[Path] = typer.Option(
         None, "--out", "-o", help="Output file: .svg, .pdf, .png or .dot (default: print the dot source)."
     ),
-    update: Optional[int] = typer.Option(None, "--update", help="Which update of a run (default the last)."),
+    update: Optional[int] = typer.Option(None, "--update", min=1, help="Which update of a run (default the last)."),
     features: Optional[str] = typer.Option(
         None, "--features", help="Draw only the subtree splitting on these features, e.g. dist,alt."
     ),
@@ -277,8 +278,8 @@ def report_cmd(
     series: Optional[str] = typer.Option(
         None, "--series", help="Features of the trajectory time series (default: the oracle's)."
     ),
-    update: Optional[int] = typer.Option(None, "--update", help="Update of the first run to show (default last)."),
-    window: int = typer.Option(1, "--window", help="Sliding window of the learning-curve medians, in episodes."),
+    update: Optional[int] = typer.Option(None, "--update", min=1, help="Update of the first run to show (default last)."),
+    window: int = typer.Option(1, "--window", min=1, max=MAX_EPISODES, help="Sliding window of the learning-curve medians, in episodes."),
 ) -> None:
     """Write one self-contained HTML report (offline plotly) of one or several runs."""
     from jetx.viz.report import build_report
@@ -294,11 +295,11 @@ def report_cmd(
 @app.command("view")
 def view_cmd(
     run: Path = typer.Argument(..., help="A run folder (jetx train)."),
-    update: Optional[int] = typer.Option(None, "--update", help="Reward-tree update whose leaves to show (default last)."),
+    update: Optional[int] = typer.Option(None, "--update", min=1, help="Reward-tree update whose leaves to show (default last)."),
     host: str = typer.Option("127.0.0.1", "--host", help="Address to listen on (other than loopback: anyone who can reach it sees the run)."),
-    port: int = typer.Option(8080, "--port", help="Port to listen on (0: any free port)."),
-    traj: Optional[int] = typer.Option(None, "--traj", help="Trajectory to choose first (default: best oracle return)."),
-    leaf: Optional[int] = typer.Option(None, "--leaf", help="Start with only the trajectories visiting this leaf."),
+    port: int = typer.Option(8080, "--port", min=0, max=65535, help="Port to listen on (0: any free port)."),
+    traj: Optional[int] = typer.Option(None, "--traj", min=0, help="Trajectory to choose first (default: best oracle return)."),
+    leaf: Optional[int] = typer.Option(None, "--leaf", min=1, help="Start with only the trajectories visiting this leaf."),
 ) -> None:
     """Serve a 3D web viewer of the run's flights, coloured by leaf or return, until Ctrl-C."""
     from jetx.viz.viewer import serve
@@ -312,8 +313,8 @@ def replay_cmd(
     traj: list[int] = typer.Option(..., "--traj", help="Trajectory id to replay (repeatable)."),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output: .rrd (Rerun) or .acmi (Tacview)."),
     spawn: bool = typer.Option(False, "--spawn", help="Open the Rerun viewer (with --out X.rrd: also write it)."),
-    update: Optional[int] = typer.Option(None, "--update", help="Reward-tree update whose leaves to show (default last)."),
-    rate: Optional[float] = typer.Option(None, "--rate", help="Pose samples per second (default 10)."),
+    update: Optional[int] = typer.Option(None, "--update", min=1, help="Reward-tree update whose leaves to show (default last)."),
+    rate: Optional[float] = typer.Option(None, "--rate", help="Pose samples per second, 0 < rate <= 1000 (default 10)."),
     ref_lat: Optional[float] = typer.Option(None, "--ref-lat", help="Tacview: latitude of the local origin (default 54.0)."),
     ref_lon: Optional[float] = typer.Option(None, "--ref-lon", help="Tacview: longitude of the local origin (default 3.0)."),
     ref_alt: Optional[float] = typer.Option(None, "--ref-alt", help="Tacview: ground altitude there, m (default 0)."),
@@ -340,7 +341,7 @@ def sweep_cmd(
     out: Optional[Path] = typer.Option(
         None, "--out", "-o", help="Output folder (default runs/sweeps/NAME); re-use it to continue the sweep."),
     workers: Optional[int] = typer.Option(
-        None, "--workers", "-j", help="Runs at once (default: the usable cores; with --ray: the cluster's CPUs)."),
+        None, "--workers", "-j", min=1, max=1024, help="Runs at once (default: the usable cores; with --ray: the cluster's CPUs)."),
     ray: Optional[str] = typer.Option(
         None, "--ray", help="Run on Ray: 'local' (private instance here), 'auto' (this machine's cluster) or "
                             "the head's HOST:PORT / ray://HOST:PORT."),
@@ -360,7 +361,7 @@ def sweep_report_cmd(
     folder: Path = typer.Argument(..., help="A sweep output folder (or any folder of run folders)."),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="HTML report file (default FOLDER/report.html)."),
     window: Optional[int] = typer.Option(
-        None, "--window", help="Learning-curve sliding window in episodes (default episodes / 20)."),
+        None, "--window", min=1, max=MAX_EPISODES, help="Learning-curve sliding window in episodes (default episodes / 20)."),
 ) -> None:
     """Table 1 (median and min ORR, beside the paper's) as Markdown and CSV, and an HTML report with the
     Figure 4 curves and Figure 6 sensitivity panels."""
@@ -382,10 +383,10 @@ def label_cmd(
                                         "for several experts, each with their own page and queue."),
     host: str = typer.Option("127.0.0.1", "--host", help="Address to listen on; off loopback every page needs "
                              "its per-session token (printed in its URL)."),
-    port: int = typer.Option(8090, "--port", help="Port to listen on."),
+    port: int = typer.Option(8090, "--port", min=0, max=65535, help="Port to listen on (0: any free port)."),
     queue: str = typer.Option("online", "--queue", help="online (newest against random earlier ones, the "
                               "run's asked pairs first) or all (every pair, in random order)."),
-    budget: Optional[int] = typer.Option(None, "--budget", help="Answers each annotator should give in this "
+    budget: Optional[int] = typer.Option(None, "--budget", min=1, max=MAX_PREFS, help="Answers each annotator should give in this "
                                          "run (default: until the queue is empty)."),
     require_token: bool = typer.Option(False, "--require-token", help="Demand the token on loopback too."),
 ) -> None:
@@ -412,16 +413,50 @@ def experts_cmd(
     experts_command(run, annotator, as_json=as_json, save_trees=save_trees)
 
 
-def main(argv: Optional[list[str]] = None) -> None:
-    """Console entry point: run the app, turning JetxError into a one-line message and exit code 2.
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
 
-    Click already reports usage errors (unknown option, bad value) in one line with exit code 2.
+
+def main(argv: Optional[list[str]] = None) -> None:
+    """Console entry point: run the app; bad input of any kind ends in one line ``error: ...`` and exit 2.
+
+    That covers `JetxError` from the library and click's usage errors (unknown option, bad or out-of-range
+    value, missing argument: the option is named). Warnings that libraries raise while a command runs are
+    held back: shown one line each after a command that succeeds, dropped when it fails, so they never
+    come between the user and the error.
     """
-    try:
-        app(args=argv, prog_name="jetx")
-    except JetxError as exc:
-        typer.echo(f"error: {exc}", err=True)
-        sys.exit(2)
+    import warnings
+
+    command = typer.main.get_command(app)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("default")
+        try:
+            code = command.main(args=argv, prog_name="jetx", standalone_mode=False)
+        except JetxError as exc:
+            typer.echo(f"error: {_one_line(exc)}", err=True)
+            sys.exit(2)
+        except KeyboardInterrupt:
+            typer.echo("error: interrupted", err=True)
+            sys.exit(130)
+        except Exception as exc:  # click's own exceptions (typer may vendor click): told apart by class name
+            kinds = {c.__name__ for c in type(exc).__mro__}
+            if "NoArgsIsHelpError" in kinds:  # `jetx` alone: the help is already printed
+                sys.exit(0)
+            if "ClickException" in kinds:
+                param = getattr(exc, "param", None)
+                lo, hi = getattr(param, "min", None), getattr(param, "max", None)
+                bounds = "" if lo is None and hi is None else \
+                    f" (valid: {'' if lo is None else lo}..{'' if hi is None else hi})"
+                typer.echo(f"error: {_one_line(exc.format_message())}{bounds}", err=True)
+                sys.exit(2)
+            if "Abort" in kinds:
+                typer.echo("error: interrupted", err=True)
+                sys.exit(130)
+            raise
+    for w in caught:
+        typer.echo(f"warning: {_one_line(w.message)}", err=True)
+    if isinstance(code, int) and code:
+        sys.exit(code)
 
 
 if __name__ == "__main__":

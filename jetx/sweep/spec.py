@@ -43,6 +43,7 @@ from pathlib import Path
 from typing import Any
 
 from jetx.errors import JetxError
+from jetx.limits import MAX_ROLLOUTS
 
 SWEEP_KEYS = ("name", "description", "tasks", "models", "seeds", "eval_rollouts", "mode")
 MODES = ("one-at-a-time", "grid")
@@ -284,8 +285,8 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> SweepSpec:
     models = _check_names(where, "models", sw["models"], MODELS, "model")
     seeds = _check_seeds(where, sw["seeds"])
     eval_rollouts = sw.get("eval_rollouts", 100)
-    if isinstance(eval_rollouts, bool) or not isinstance(eval_rollouts, int) or eval_rollouts < 1:
-        raise JetxError(f"{where}: [sweep] eval_rollouts must be an integer >= 1, got {eval_rollouts!r}")
+    if isinstance(eval_rollouts, bool) or not isinstance(eval_rollouts, int) or not 1 <= eval_rollouts <= MAX_ROLLOUTS:
+        raise JetxError(f"{where}: [sweep] eval_rollouts must be an integer in 1..{MAX_ROLLOUTS}, got {eval_rollouts!r}")
     mode = sw.get("mode", "one-at-a-time")
     if mode not in MODES:
         raise JetxError(f"{where}: [sweep] mode must be one of {', '.join(MODES)}, got {mode!r}")

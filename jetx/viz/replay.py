@@ -6,6 +6,7 @@ The output format follows the file name: `.rrd` -> `jetx.viz.rerun_export`, `.ac
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Sequence
 
@@ -15,6 +16,8 @@ from jetx.viz.acmi import Reference, write_acmi
 from jetx.viz.rerun_export import RATE_HZ as RRD_RATE_HZ
 from jetx.viz.rerun_export import write_rrd
 from jetx.viz.run_data import load_run_view
+
+MAX_RATE_HZ = 1000.0  # pose samples per second; a 25 s flight is then 25 000 poses per jet
 
 FORMATS = {".rrd": "rerun", ".acmi": "tacview"}
 
@@ -48,6 +51,8 @@ def replay(run: str | Path, traj_ids: Sequence[int], out: str | Path | None = No
     """
     if not traj_ids:
         raise JetxError("replay needs at least one --traj")
+    if rate_hz is not None and not (math.isfinite(rate_hz) and 0.0 < rate_hz <= MAX_RATE_HZ):
+        raise JetxError(f"--rate must be a number of pose samples per second in (0, {MAX_RATE_HZ:g}], got {rate_hz}")
     if out is None and not spawn:
         raise JetxError("replay needs --out FILE.rrd|FILE.acmi, --spawn, or both")
     fmt = None if out is None else output_format(out)
@@ -60,5 +65,5 @@ def replay(run: str | Path, traj_ids: Sequence[int], out: str | Path | None = No
     view = load_run_view(run, update=update, traj_ids=list(dict.fromkeys(int(i) for i in traj_ids)))
     ids = [t.id for t in view.trajectories]
     if fmt == "tacview":
-        return write_acmi(view, ids, out, ref or Reference(), rate_hz or ACMI_RATE_HZ)  # type: ignore[arg-type]
-    return write_rrd(view, ids, out, spawn=spawn, rate_hz=rate_hz or RRD_RATE_HZ)
+        return write_acmi(view, ids, out, ref or Reference(), ACMI_RATE_HZ if rate_hz is None else rate_hz)  # type: ignore[arg-type]
+    return write_rrd(view, ids, out, spawn=spawn, rate_hz=RRD_RATE_HZ if rate_hz is None else rate_hz)

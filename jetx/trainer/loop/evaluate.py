@@ -21,6 +21,7 @@ from typing import Any, Callable
 import numpy as np
 
 from jetx.errors import JetxError
+from jetx.limits import MAX_ROLLOUTS
 from jetx.trainer.loop import metrics as M
 from jetx.trainer.loop.store import RunStore, store_path
 
@@ -65,8 +66,8 @@ def evaluate_run(run: str | Path, rollouts: int = 100, fresh: bool = False,
     from jetx.trainer.loop.online import load_config
     from jetx.trainer.loop.orr_reference import ReferenceData, dynamics_sha256, fly_rollout
 
-    if rollouts < 1:
-        raise JetxError(f"--rollouts must be >= 1, got {rollouts}")
+    if not 1 <= rollouts <= MAX_ROLLOUTS:
+        raise JetxError(f"--rollouts must be in 1..{MAX_ROLLOUTS}, got {rollouts}")
     t0 = time.perf_counter()
     with RunStore.open(run, readonly=True) as store:
         cfg = load_config(store)

@@ -43,6 +43,7 @@ Timings and wall-clock timestamps are the only values that differ.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import time
@@ -54,6 +55,7 @@ import numpy as np
 
 from jetx.errors import JetxError
 from jetx.jsonable import to_jsonable
+from jetx.limits import MAX_EPISODES, MAX_LEAVES, MAX_PREFS, MAX_ROLLOUTS
 from jetx.trainer.flight.task_names import check_task
 from jetx.trainer.loop import metrics as M
 from jetx.trainer.loop.annotators import ANY_HUMAN, PeopleFactory, ask, check_annotator
@@ -136,10 +138,10 @@ class TrainConfig:
         check_task(self.task)
         if self.model not in MODELS:
             raise JetxError(f"unknown model {self.model!r}; models are: {', '.join(MODELS)}")
-        if not isinstance(self.episodes, int) or self.episodes < 1:
-            raise JetxError(f"--episodes must be an integer >= 1, got {self.episodes}")
-        if not isinstance(self.prefs, int) or self.prefs < 0:
-            raise JetxError(f"--prefs must be an integer >= 0, got {self.prefs}")
+        if not isinstance(self.episodes, int) or not 1 <= self.episodes <= MAX_EPISODES:
+            raise JetxError(f"--episodes must be an integer in 1..{MAX_EPISODES}, got {self.episodes}")
+        if not isinstance(self.prefs, int) or not 0 <= self.prefs <= MAX_PREFS:
+            raise JetxError(f"--prefs must be an integer in 0..{MAX_PREFS}, got {self.prefs}")
         max_pairs = self.episodes * (self.episodes - 1) // 2
         if self.prefs > max_pairs:
             raise JetxError(f"--prefs {self.prefs} is more than the {max_pairs} distinct pairs that "
@@ -154,18 +156,19 @@ class TrainConfig:
             raise JetxError(f"--epsilon must lie in [0, 1], got {self.epsilon}")
         if not (math.isfinite(self.alpha) and self.alpha >= 0):
             raise JetxError(f"--alpha must be a finite number >= 0, got {self.alpha}")
-        if self.max_leaves < 1:
-            raise JetxError(f"--max-leaves must be >= 1, got {self.max_leaves}")
+        if not isinstance(self.max_leaves, int) or not 1 <= self.max_leaves <= MAX_LEAVES:
+            raise JetxError(f"--max-leaves must be an integer in 1..{MAX_LEAVES}, got {self.max_leaves}")
         if self.return_sign not in (None, "positive", "negative"):
             raise JetxError(f"return_sign must be 'positive', 'negative' or None, got {self.return_sign!r}")
-        for name in ("planner_horizon", "planner_iterations", "planner_candidates", "planner_elites",
-                     "reference_rollouts", "torch_threads"):
-            if int(getattr(self, name)) < 1:
-                raise JetxError(f"{name} must be >= 1, got {getattr(self, name)}")
+        for name, top in (("planner_horizon", 1000), ("planner_iterations", 1000), ("planner_candidates", 1_000_000),
+                          ("planner_elites", 1_000_000), ("reference_rollouts", MAX_ROLLOUTS),
+                          ("torch_threads", 1024), ("eval_trajectories", MAX_ROLLOUTS)):
+            value = getattr(self, name)
+            if not isinstance(value, int) or not (2 if name == "eval_trajectories" else 1) <= value <= top:
+                raise JetxError(f"{name} must be an integer in {2 if name == 'eval_trajectories' else 1}..{top}, "
+                                f"got {value}")
         if self.planner_elites > self.planner_candidates:
             raise JetxError("planner_elites must not exceed planner_candidates")
-        if self.eval_trajectories < 2:
-            raise JetxError(f"eval_trajectories must be >= 2, got {self.eval_trajectories}")
         if self.annotator not in ("oracle", ANY_HUMAN):
             check_annotator(self.annotator)  # a person's name: letters, digits, '-', '_'
 
@@ -485,15 +488,26 @@ def _run(store: RunStore, cfg: TrainConfig, run_dir: Path, progress: ProgressFn 
     t_setup = 0.0
     e = done
 
+    # One entry per training process in meta.sessions, written when it starts and updated after every
+    # episode, so a process that is killed is still listed (a later process marks it 'killed').
+    sessions = [dict(x, status="killed") if isinstance(x, dict) and x.get("status") == "running" else x
+                for x in store.get_meta("sessions", [])]
+    if not isinstance(sessions, list):
+        sessions = []
+    me = len(sessions)
+    sessions.append({"pid": os.getpid(), "start": wall_start, "from_episode": done, "to_episode": done,
+                     "status": "running"})
+    store.set_meta("sessions", sessions)
+
     def log_session(status: str) -> dict[str, float]:
-        # one entry per training process, so a run's total wall time survives kills and resumes
+        # the wall-time split of this process, so a run's total survives kills and resumes
         timings = dict(loop.timings if loop else {}, setup_s=t_setup, run_s=time.perf_counter() - t_start)
-        sessions = store.get_meta("sessions", [])
-        sessions.append({"pid": os.getpid(), "start": wall_start, "from_episode": done, "to_episode": e,
-                         "status": status, **timings})
+        sessions[me] = {"pid": os.getpid(), "start": wall_start, "from_episode": done, "to_episode": e,
+                        "status": status, **timings}
         with store.transaction():
             store.set_meta("sessions", sessions)
-            store._put_meta("status", status)
+            if status != "running":
+                store._put_meta("status", status)
         return timings
 
     try:
@@ -503,6 +517,7 @@ def _run(store: RunStore, cfg: TrainConfig, run_dir: Path, progress: ProgressFn 
         for e in range(done + 1, cfg.episodes + 1):
             last = loop.episode(e)
             last["episode"] = e
+            log_session("running")
             if progress is not None:
                 progress(last, cfg)
     except BaseException:
@@ -575,15 +590,42 @@ def train(cfg: TrainConfig, run_dir: str | Path, progress: ProgressFn | None = N
     run_dir = Path(run_dir)
     if store_path(run_dir).exists():
         raise JetxError(f"{run_dir}: a run already exists there (continue it with --resume {run_dir})")
+    for parent in [run_dir, *run_dir.parents]:
+        if parent.exists():
+            if not parent.is_dir():
+                raise JetxError(f"--run {run_dir}: {parent} is a file, not a folder")
+            break
+    new_dir = not run_dir.exists()
     lock = run_lock(run_dir)
     lock.acquire()
+    created = False
     try:
         store = RunStore.create(run_dir, {CONFIG_KEY: cfg.to_dict(), "task": cfg.task, "model": cfg.model,
                                           "seed": cfg.seed, "kind": "online", "versions": versions()})
+        created = True
         with store:
             return _run(store, cfg, run_dir, progress, reference_progress, people)
+    except JetxError:
+        # A refused start (wrong dynamics, say) leaves nothing behind: no run to resume or to block --run.
+        if created:
+            _remove_unstarted_run(run_dir)
+        raise
     finally:
         lock.release()
+        if created and new_dir and not store_path(run_dir).exists():
+            lock.path.unlink(missing_ok=True)
+            with contextlib.suppress(OSError):
+                run_dir.rmdir()
+
+
+def _remove_unstarted_run(run_dir: Path) -> None:
+    """Delete the store of a run that never committed an episode (its files only, nothing else)."""
+    path = store_path(run_dir)
+    with RunStore.open(path, readonly=True) as store:
+        if store.n_trajectories() or store.n_preferences():
+            return
+    for suffix in ("", "-wal", "-shm"):
+        Path(f"{path}{suffix}").unlink(missing_ok=True)
 
 
 def load_config(store: RunStore) -> TrainConfig:

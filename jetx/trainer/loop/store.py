@@ -131,10 +131,53 @@ def _to_blob(array: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
-def _from_blob(blob: bytes | None) -> np.ndarray | None:
+def _from_blob(blob: bytes | None, what: str = "array") -> np.ndarray | None:
+    """Decode a stored .npy array; JetxError naming `what` when the bytes are not one (no pickles)."""
     if blob is None:
         return None
-    return np.load(io.BytesIO(blob), allow_pickle=False)
+    try:
+        return np.load(io.BytesIO(blob), allow_pickle=False)
+    except (ValueError, OSError, EOFError, TypeError) as exc:
+        raise JetxError(f"{what} is damaged (not a numpy array: {_first_line(exc)})") from None
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return (text[0] if text else exc.__class__.__name__)[:120]
+
+
+def _blob_header_problem(head: bytes, length: int) -> str | None:
+    """Why the start `head` of a stored .npy blob of `length` bytes cannot be an array, or None.
+
+    Reads only the header (magic, version, dtype, shape), so a whole run can be checked on open cheaply.
+    """
+    buf = io.BytesIO(head)
+    try:
+        major, _ = np.lib.format.read_magic(buf)
+        if major == 1:
+            shape, fortran, dtype = np.lib.format.read_array_header_1_0(buf)
+        elif major in (2, 3):
+            shape, fortran, dtype = np.lib.format.read_array_header_2_0(buf)
+        else:
+            return f"unknown .npy version {major}"
+    except (ValueError, OSError, EOFError, SyntaxError, TypeError) as exc:
+        return _first_line(exc)
+    if dtype.hasobject:
+        return "holds Python objects"
+    need = buf.tell() + int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+    if need != length:
+        return f"{length} bytes where its header needs {need}"
+    return None
+
+
+def _loads(text: str | None, what: str, default: Any = None) -> Any:
+    """JSON text from the store; JetxError naming `what` when it is not JSON."""
+    if text is None:
+        return default
+    try:
+        return json.loads(text)
+    except (json.JSONDecodeError, TypeError, RecursionError) as exc:
+        raise JetxError(f"{what} is damaged (not JSON: {_first_line(exc)})") from None
 
 
 def store_path(run: str | Path) -> Path:
@@ -207,10 +250,19 @@ class RunStore:
     def open(cls, run: str | Path, readonly: bool = True) -> "RunStore":
         """Open an existing run (its folder or its run.sqlite); JetxError if it is not a jetx run."""
         path = store_path(run)
-        if not path.exists():
+        try:
+            exists = path.exists()
+        except OSError:
+            exists = False
+        if not exists:
             raise JetxError(f"{run}: no such run (expected {path})")
-        with open(path, "rb") as fh:
-            header = fh.read(16)
+        if not path.is_file():
+            raise JetxError(f"{path}: not a jetx run store (not a file)")
+        try:
+            with open(path, "rb") as fh:
+                header = fh.read(16)
+        except OSError as exc:
+            raise JetxError(f"{path}: cannot read the run store ({exc.strerror})") from None
         if header != b"SQLite format 3\x00":
             raise JetxError(f"{path}: not a jetx run store (not an SQLite file)")
         try:
@@ -225,14 +277,53 @@ class RunStore:
             version = store.get_meta("schema_version")
         except sqlite3.DatabaseError as exc:
             raise JetxError(f"{path}: not a jetx run store ({exc})")
-        if schema != SCHEMA:
-            raise JetxError(f"{path}: not a jetx run store (an SQLite file of something else)")
-        if version is None or int(version) > SCHEMA_VERSION:
-            raise JetxError(
-                f"{path}: run store schema version {version} is newer than this jetx supports "
-                f"({SCHEMA_VERSION}); upgrade jetx"
-            )
+        try:
+            if schema != SCHEMA:
+                raise JetxError(f"{path}: not a jetx run store (an SQLite file of something else)")
+            if version is None or not version.isdigit() or int(version) < 1:
+                raise JetxError(f"{path}: run store schema version {version!r} is not a version number "
+                                f"(this jetx reads versions 1..{SCHEMA_VERSION})")
+            if int(version) > SCHEMA_VERSION:
+                raise JetxError(
+                    f"{path}: run store schema version {version} is newer than this jetx supports "
+                    f"({SCHEMA_VERSION}); upgrade jetx"
+                )
+            store.check()
+        except sqlite3.DatabaseError as exc:
+            store.close()
+            raise JetxError(f"{path}: damaged run store ({exc})") from None
+        except BaseException:
+            store.close()
+            raise
         return store
+
+    def check(self) -> None:
+        """JetxError (one line) unless the store's contents can be read: the configuration and versions
+        are JSON objects, every stored array decodes (its .npy header matches its size, no pickles) and
+        every preference names stored trajectories. Run by `open`; reads blob headers only."""
+        where = self.path
+        for key in ("config", "versions"):
+            value = self.get_meta(key, {})
+            if not isinstance(value, dict):
+                raise JetxError(f"{where}: meta '{key}' is damaged (not a JSON object)")
+        columns = ("states", "actions", "features", "oracle_rewards", "leaf_ids")
+        sql = ", ".join(f"substr({c}, 1, 512), length({c})" for c in columns)
+        for row in self._conn.execute(f"SELECT id, {sql} FROM trajectories ORDER BY id"):
+            for k, col in enumerate(columns):
+                head, length = row[1 + 2 * k], row[2 + 2 * k]
+                if head is None:
+                    if col in ("oracle_rewards", "leaf_ids"):
+                        continue
+                    raise JetxError(f"{where}: trajectory {row[0]} has no {col}")
+                problem = _blob_header_problem(bytes(head), int(length))
+                if problem is not None:
+                    raise JetxError(f"{where}: trajectory {row[0]} {col} is damaged ({problem})")
+        bad = self._conn.execute(
+            "SELECT id, a, b FROM preferences WHERE a NOT IN (SELECT id FROM trajectories) "
+            "OR b NOT IN (SELECT id FROM trajectories) ORDER BY id LIMIT 1").fetchone()
+        if bad is not None:
+            raise JetxError(f"{where}: preference {bad[0]} names trajectory "
+                            f"{bad[1] if bad[1] not in self.trajectory_ids() else bad[2]}, which is not stored")
 
     def _configure(self) -> None:
         self._conn.execute("PRAGMA journal_mode=WAL")
@@ -286,7 +377,7 @@ class RunStore:
             return default
         if key in ("schema", "schema_version", "created", "status"):
             return row[0]
-        return json.loads(row[0])
+        return _loads(row[0], f"{self.path}: meta '{key}'")
 
     @property
     def config(self) -> dict[str, Any]:
@@ -351,12 +442,15 @@ class RunStore:
             ids = self.trajectory_ids()
             valid = f"0..{ids[-1]}" if ids else "none yet"
             raise JetxError(f"trajectory {traj_id} does not exist in {self.path.parent} (valid: {valid})")
-        info = json.loads(row[10] or "{}")
-        info.update(id=row[0], episode=row[1], leaf_ids=_from_blob(row[9]))
+        what = f"{self.path}: trajectory {row[0]}"
+        info = _loads(row[10] or "{}", f"{what} info")
+        if not isinstance(info, dict):
+            raise JetxError(f"{what} info is damaged (not a JSON object)")
+        info.update(id=row[0], episode=row[1], leaf_ids=_from_blob(row[9], f"{what} leaf_ids"))
         return Trajectory(
-            task=row[2], states=_from_blob(row[5]), actions=_from_blob(row[6]),
-            features=_from_blob(row[7]), oracle_rewards=_from_blob(row[8]), seed=row[3],
-            end_reason=row[4], info=info,
+            task=row[2], states=_from_blob(row[5], f"{what} states"), actions=_from_blob(row[6], f"{what} actions"),
+            features=_from_blob(row[7], f"{what} features"),
+            oracle_rewards=_from_blob(row[8], f"{what} oracle_rewards"), seed=row[3], end_reason=row[4], info=info,
         )
 
     def trajectories(self) -> list[Trajectory]:
@@ -371,7 +465,7 @@ class RunStore:
         for tid, blob in rows:
             if wanted is not None and tid not in wanted:
                 continue
-            f = _from_blob(blob)
+            f = _from_blob(blob, f"{self.path}: trajectory {tid} features")
             feats.append(f)
             owners.append(np.full(f.shape[0], tid, dtype=np.int64))
         if not feats:
@@ -381,7 +475,7 @@ class RunStore:
     def oracle_rewards(self) -> tuple[np.ndarray, np.ndarray]:
         """Stacked per-step oracle rewards and trajectory ids, aligned with `features()`."""
         rows = self._conn.execute("SELECT id, oracle_rewards FROM trajectories ORDER BY id").fetchall()
-        vals = [_from_blob(b) for _, b in rows]
+        vals = [_from_blob(b, f"{self.path}: trajectory {tid} oracle_rewards") for tid, b in rows]
         owners = [np.full(v.shape[0], tid, dtype=np.int64) for (tid, _), v in zip(rows, vals)]
         if not vals:
             return np.zeros(0), np.zeros(0, dtype=np.int64)
@@ -470,7 +564,7 @@ class RunStore:
             "fit_s, info FROM updates ORDER BY id LIMIT 1 OFFSET ?", (number - 1,),
         ).fetchone()
         return Update(number, row[1], row[2], row[3], row[4], row[5], row[6], row[7], row[8],
-                      json.loads(row[9] or "{}"))
+                      _loads(row[9] or "{}", f"{self.path}: update {number} info"))
 
     def reward_tree(self, update: int | None = None) -> RewardTree:
         """The reward tree of an update (default the last); JetxError for runs without trees."""
@@ -508,7 +602,7 @@ class RunStore:
     def metrics(self) -> list[dict[str, Any]]:
         """Per-episode metrics in episode order, each with its 'episode' key."""
         rows = self._conn.execute("SELECT episode, data FROM metrics ORDER BY episode").fetchall()
-        return [{"episode": ep, **json.loads(data)} for ep, data in rows]
+        return [{"episode": ep, **_loads(data, f"{self.path}: metrics of episode {ep}")} for ep, data in rows]
 
     # -- artifacts -----------------------------------------------------------------------------------
 
@@ -532,7 +626,7 @@ class RunStore:
         row = self._conn.execute("SELECT data, info FROM artifacts WHERE name = ?", (name,)).fetchone()
         if row is None:
             return None
-        return bytes(row[0]), json.loads(row[1] or "{}")
+        return bytes(row[0]), _loads(row[1] or "{}", f"{self.path}: artifact {name!r} info")
 
     def artifact_names(self) -> list[str]:
         """Names of all stored blobs, sorted."""
@@ -567,4 +661,4 @@ class RunStore:
     def last_metrics(self) -> dict[str, Any] | None:
         """The latest episode's metrics (with 'episode'), or None."""
         row = self._conn.execute("SELECT episode, data FROM metrics ORDER BY episode DESC LIMIT 1").fetchone()
-        return None if row is None else {"episode": row[0], **json.loads(row[1])}
+        return None if row is None else {"episode": row[0], **_loads(row[1], f"{self.path}: metrics of episode {row[0]}")}

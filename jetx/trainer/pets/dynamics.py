@@ -551,10 +551,17 @@ def load_dynamics(task: str, path: str | Path | None = None, check_sim: bool = T
     weights, or was trained on a different simulator configuration (``check_sim``; see `sim_fingerprint`).
     """
     path = Path(path) if path is not None else default_weights_path(task)
-    fix = "run `jetx pretrain --task " + task + ("" if path == default_weights_path(task) else f" --out {path}") + "`"
+    shipped = default_weights_path(task)
+    if path == shipped:
+        fix = f"run `jetx pretrain --task {task}`"
+    else:  # never suggest overwriting another file (a shipped asset of another task, say)
+        fix = (f"give a {task} weights file (or leave out --dynamics for the shipped {shipped.name}), "
+               f"or make one with `jetx pretrain --task {task} --out NEW_FILE.pt`")
     try:
         payload = read_weights_file(path)
     except FileNotFoundError:
+        if path != shipped:
+            fix = f"run `jetx pretrain --task {task} --out {path}`, or leave out --dynamics"
         raise JetxError(f"no pretrained dynamics for task {task!r} at {path}; {fix}") from None
     except JetxError as exc:
         raise JetxError(f"{exc}; {fix}") from None

@@ -54,6 +54,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from jetx.errors import JetxError
+from jetx.limits import MAX_LEAVES
 from jetx.trainer.reward import kernels as K
 from jetx.trainer.reward.tree import LeafProvenance, RewardTree
 
@@ -496,8 +497,8 @@ def fit_reward_tree(
         raise JetxError(f"split must be one of {', '.join(SPLITS)}, got {split!r}")
     if not (np.isfinite(alpha) and alpha >= 0):
         raise JetxError(f"alpha must be a finite number >= 0, got {alpha}")
-    if int(max_leaves) < 1:
-        raise JetxError(f"max_leaves must be >= 1, got {max_leaves}")
+    if not 1 <= int(max_leaves) <= MAX_LEAVES:
+        raise JetxError(f"max_leaves must be in 1..{MAX_LEAVES}, got {max_leaves}")
     max_leaves = int(max_leaves)
     X, traj, a, b, p, names = _check_inputs(X, traj, prefs_a, prefs_b, prefs_p, feature_names)
     if rng is None or isinstance(rng, (int, np.integer)):

@@ -288,7 +288,13 @@ def load_preferences(
 
 
 def write_rows(columns: dict[str, np.ndarray], out: str | Path | None) -> None:
-    """Write columns as CSV (stdout when out is None) or, for a .parquet / .pq name, as Parquet."""
+    """Write columns as CSV (stdout when out is None) or, for a .parquet / .pq name, as Parquet.
+
+    Any other file name is refused (JetxError) rather than written as CSV under a misleading suffix.
+    """
+    if out is not None and Path(out).suffix.lower() not in _PARQUET_SUFFIXES + _CSV_SUFFIXES:
+        raise JetxError(f"{out}: unknown output format {Path(out).suffix or '(no suffix)'!r}; "
+                        "write .csv or .parquet")
     if out is not None and Path(out).suffix.lower() in _PARQUET_SUFFIXES:
         import pyarrow as pa
         import pyarrow.parquet as pq

@@ -41,6 +41,7 @@ from jetx.jsonable import to_jsonable
 
 SCHEMA = "jetx.reward_tree"
 SCHEMA_VERSION = 1
+MAX_JSON_CHARS = 200_000_000  # a 100-leaf tree with provenance of 10^5 trajectories is a few MB
 
 
 @dataclass(frozen=True)
@@ -174,6 +175,18 @@ class RewardTree:
             raise JetxError("reward tree: child ids must be distinct nodes other than the root")
         if len(children) != n - 1:
             raise JetxError("reward tree: every node except the root must have exactly one parent")
+        # Every node reachable from the root exactly once: no cycle, no detached part.
+        seen = np.zeros(n, dtype=bool)
+        stack = [0]
+        while stack:
+            node = stack.pop()
+            if seen[node]:
+                raise JetxError(f"reward tree: node {node} is reached twice (a cycle)")
+            seen[node] = True
+            if self.feature[node] >= 0:
+                stack += [int(self.left[node]), int(self.right[node])]
+        if not seen.all():
+            raise JetxError(f"reward tree: node {int(np.flatnonzero(~seen)[0])} cannot be reached from the root")
         if np.any(~np.isfinite(self.threshold[internal])) or np.any(~np.isfinite(self.value)):
             raise JetxError("reward tree: thresholds of splits and all rewards must be finite")
 
@@ -468,36 +481,56 @@ class RewardTree:
         if not isinstance(data, dict) or data.get("schema") != SCHEMA:
             raise JetxError(f"{source}: not a jetx reward tree (missing schema '{SCHEMA}')")
         version = data.get("version")
-        if not isinstance(version, int) or version > SCHEMA_VERSION:
+        if type(version) is not int or version < 1:
+            raise JetxError(f"{source}: reward tree schema version {version!r} is not a version number "
+                            f"(this jetx reads version 1..{SCHEMA_VERSION})")
+        if version > SCHEMA_VERSION:
             raise JetxError(
                 f"{source}: reward tree schema version {version} is newer than this jetx "
                 f"understands ({SCHEMA_VERSION}); upgrade jetx"
             )
+        nodes = data.get("nodes")
+        names = data.get("feature_names")
+        if not isinstance(nodes, dict):
+            raise JetxError(f"{source}: malformed reward tree JSON ('nodes' is not an object)")
+        if not isinstance(names, list) or not all(isinstance(n, str) for n in names) or len(set(names)) != len(names):
+            raise JetxError(f"{source}: malformed reward tree JSON ('feature_names' is not a list of distinct strings)")
+        columns = {}
+        for key, kind in (("feature", "int"), ("threshold", "number or null"), ("left", "int"), ("right", "int"),
+                          ("value", "number")):
+            col = nodes.get(key)
+            ok = isinstance(col, list) and all(_is_kind(v, kind) for v in col)
+            if not ok:
+                raise JetxError(f"{source}: malformed reward tree JSON (nodes.{key} is not a list of {kind}s)")
+            columns[key] = col
+        if "leaf_id" in nodes and not (isinstance(nodes["leaf_id"], list)
+                                       and all(_is_kind(v, "int") for v in nodes["leaf_id"])):
+            raise JetxError(f"{source}: malformed reward tree JSON (nodes.leaf_id is not a list of ints)")
+        provenance_in = data.get("provenance", {})
+        fit_info = data.get("fit_info", {})
+        if not isinstance(provenance_in, dict) or not isinstance(fit_info, dict):
+            raise JetxError(f"{source}: malformed reward tree JSON ('provenance' and 'fit_info' must be objects)")
         try:
-            nodes = data["nodes"]
-            threshold = [np.nan if t is None else float(t) for t in nodes["threshold"]]
-            provenance = {
-                int(leaf): LeafProvenance(
-                    traj=np.asarray(p["traj"], dtype=np.int64),
-                    n_steps=np.asarray(p["n_steps"], dtype=np.int64),
-                    g=np.asarray(p["g"], dtype=np.float64),
-                )
-                for leaf, p in data.get("provenance", {}).items()
-            }
-            tree = cls(
-                data["feature_names"],
-                nodes["feature"],
-                threshold,
-                nodes["left"],
-                nodes["right"],
-                nodes["value"],
-                provenance=provenance,
-                fit_info=data.get("fit_info", {}),
-            )
-        except (KeyError, TypeError, ValueError) as exc:
-            raise JetxError(f"{source}: malformed reward tree JSON ({exc.__class__.__name__}: {exc})")
+            threshold = [np.nan if t is None else float(t) for t in columns["threshold"]]
+            provenance = {}
+            for leaf, p in provenance_in.items():
+                prov = LeafProvenance(traj=np.asarray(p["traj"], dtype=np.int64),
+                                      n_steps=np.asarray(p["n_steps"], dtype=np.int64),
+                                      g=np.asarray(p["g"], dtype=np.float64))
+                if not (prov.traj.ndim == prov.n_steps.ndim == prov.g.ndim == 1
+                        and len(prov.traj) == len(prov.n_steps) == len(prov.g)):
+                    raise ValueError(f"provenance of leaf {leaf} has lists of different lengths")
+                provenance[int(leaf)] = prov
+            tree = cls(names, columns["feature"], threshold, columns["left"], columns["right"], columns["value"],
+                       provenance=provenance, fit_info=fit_info)
+        except JetxError as exc:
+            raise JetxError(f"{source}: {exc}") from None
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
+            raise JetxError(f"{source}: malformed reward tree JSON ({exc.__class__.__name__}: {exc})") from None
         if "leaf_id" in nodes and list(nodes["leaf_id"]) != tree.leaf_id.tolist():
             raise JetxError(f"{source}: leaf numbering does not match the tree structure")
+        if any(not 1 <= leaf <= tree.n_leaves for leaf in tree.provenance):
+            raise JetxError(f"{source}: provenance names a leaf the tree does not have (valid: 1..{tree.n_leaves})")
         return tree
 
     @classmethod
@@ -506,7 +539,9 @@ class RewardTree:
         try:
             data = json.loads(text)
         except json.JSONDecodeError as exc:
-            raise JetxError(f"{source}: not valid JSON ({exc.msg} at line {exc.lineno})")
+            raise JetxError(f"{source}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+        except RecursionError:
+            raise JetxError(f"{source}: not a jetx reward tree (JSON nested too deeply)") from None
         return cls.from_dict(data, source=source)
 
     @classmethod
@@ -514,9 +549,13 @@ class RewardTree:
         """Read a tree JSON file; JetxError if it is missing or not a reward tree."""
         try:
             with open(path, encoding="utf-8") as fh:
-                text = fh.read()
+                text = fh.read(MAX_JSON_CHARS + 1)
         except OSError as exc:
-            raise JetxError(f"{path}: cannot read reward tree ({exc.strerror})")
+            raise JetxError(f"{path}: cannot read reward tree ({exc.strerror})") from None
+        except UnicodeDecodeError:
+            raise JetxError(f"{path}: not a jetx reward tree (not UTF-8 text)") from None
+        if len(text) > MAX_JSON_CHARS:
+            raise JetxError(f"{path}: not a jetx reward tree (over {MAX_JSON_CHARS // 1_000_000} MB of JSON)")
         return cls.from_json(text, source=str(path))
 
     def save(self, path: str) -> None:
@@ -531,6 +570,15 @@ class RewardTree:
 
     def __repr__(self) -> str:
         return f"RewardTree(n_leaves={self.n_leaves}, features={len(self.feature_names)})"
+
+
+def _is_kind(value: Any, kind: str) -> bool:
+    """Whether a JSON value is an 'int' (not a bool), a 'number' or a 'number or null'."""
+    if kind == "int":
+        return type(value) is int
+    if value is None:
+        return kind == "number or null"
+    return type(value) in (int, float)
 
 
 def _is_torch(x: Any) -> bool:

@@ -1,0 +1,12 @@
+"""Bounds of every count and size a user can ask for (one home; the CLI and the library both check them).
+
+A value outside is refused with the valid range in the message, so that a typo cannot start a job that
+never ends (``--episodes 99999999999999999999999``) or ask for an array no machine holds.
+"""
+
+SEED_MAX = 2**32 - 1        # seeds are 32-bit: 0..SEED_MAX
+MAX_EPISODES = 100_000      # online episodes of one run (the paper's runs have 200)
+MAX_PREFS = 100_000_000     # preference budget of one run
+MAX_ROLLOUTS = 100_000      # evaluation episodes per agent (the paper's: 100)
+MAX_LEAVES = 10_000         # reward-tree leaf limit (the paper's: 100)
+MAX_COUNT = 100_000_000     # transitions collected or gradient steps taken by `jetx pretrain`

@@ -78,7 +78,7 @@ def fit_cmd(
                                      "(P(a preferred to b); 0.5 = tie) and optionally annotator."),
     out: Path = typer.Option(..., "--out", help="Where to write the tree JSON."),
     split: str = typer.Option("0-1", "--split", help="Growth criterion: 0-1 (the paper's) or var (CART baseline)."),
-    alpha: float = typer.Option(2.5e-3, "--alpha", min=0.0, help="Pruning penalty per leaf on the fractional 0-1 loss."),
+    alpha: float = typer.Option(2.5e-3, "--alpha", help="Pruning penalty per leaf on the fractional 0-1 loss."),
     max_leaves: int = typer.Option(100, "--max-leaves", min=1, max=MAX_LEAVES, help="Leaf limit of growth."),
     features: Optional[str] = typer.Option(None, "--features", help="Comma-separated feature columns "
                                            "(default: every numeric column besides traj and t)."),

@@ -159,16 +159,24 @@ def eval_command(run: str, rollouts: int, as_json: bool, fresh: bool) -> dict[st
         return result
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  console=_console(stderr=True), transient=True) as prog:
-        tasks: dict[str, Any] = {}
+    # The bar starts with the first rollout, so input refused before that is the only line printed.
+    bars: list[Progress] = []
+    tasks: dict[str, Any] = {}
 
-        def tick(agent: str, done: int, total: int) -> None:
-            if agent not in tasks:
-                tasks[agent] = prog.add_task(f"{agent} agent", total=total)
-            prog.update(tasks[agent], completed=done)
+    def tick(agent: str, done: int, total: int) -> None:
+        if not bars:
+            bars.append(Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                                 TimeElapsedColumn(), console=_console(stderr=True), transient=True))
+            bars[0].start()
+        if agent not in tasks:
+            tasks[agent] = bars[0].add_task(f"{agent} agent", total=total)
+        bars[0].update(tasks[agent], completed=done)
 
+    try:
         result = evaluate_run(run, rollouts=rollouts, fresh=fresh, progress=tick)
+    finally:
+        if bars:
+            bars[0].stop()
     orr = result["orr"]
     sys.stdout.write(
         f"{result['run']}: {result['task']}, {result['model']} (seed {result['seed']}), update "

@@ -27,10 +27,14 @@ shipped 100 + 100 + 100 serve the tests' 2 + 2 + 3 and the demo without flying).
 Making the data costs about 2 x ``rollouts`` + ``eval_trajectories`` PETS episodes (a couple of minutes per
 task on 2 cores at the paper's planner settings), so it is made once and reused: `load_reference` looks in
 the shipped ``jetx/assets/reference_<task>.npz``, then in the cache folder (``$JETX_CACHE_DIR``, default
-``~/.cache/jetx``), and only then builds it (and caches it). A file found on disk is used only when its
-settings match exactly and replaying its first oracle and random rollouts reproduces their stored
-returns (to 1e-9 relative), which catches a changed simulator, oracle, dynamics model or planner without
-hashing source files; a stale file is rebuilt. Each run copies the data it used into its own store, so a
+``~/.cache/jetx``), and only then builds it (and caches it). A file found on disk is used whenever it serves the
+request (`serves`: the same making, at least as many rollouts) and is still valid (`stale_reason`): it
+was made with the dynamics weights now in use (their sha256, recorded when it was built) and replaying
+its first random-agent rollout reproduces the stored return (to 1e-9 relative), which catches a changed
+simulator, task or oracle in about a second. The oracle agent is not replayed: its PETS plans depend on
+torch's floating-point rounding (which differs between CPUs and thread counts), so the replay would fail
+on another machine, and it costs a whole planned episode. A file that is not used is named with the
+reason (`load_reference`), and the data is built instead. Each run copies the data it used into its own store, so a
 run's metrics never change under it.
 """
 
@@ -40,6 +44,7 @@ import hashlib
 import io
 import json
 import os
+import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -315,14 +320,29 @@ def cache_path(settings: ReferenceSettings) -> Path:
     return cache_dir() / f"reference_{settings.task}_{settings.key()}.npz"
 
 
-def replay_matches(ref: ReferenceData) -> bool:
-    """Whether rollout 0 of the oracle and of the random agent still gives the stored returns."""
-    for agent, stored in (("oracle", ref.oracle_returns), ("random", ref.random_returns)):
-        got = fly_rollout(ref.settings.task, agent, 0, ref.settings.planner,
-                          dynamics=ref.settings.dynamics).oracle_return
-        if not np.isclose(got, float(stored[0]), rtol=_REPLAY_RTOL, atol=1e-12):
-            return False
-    return True
+def stale_reason(ref: ReferenceData) -> str | None:
+    """Why data on disk no longer describes this jetx (see the module docstring), or None if it does."""
+    task = ref.settings.task
+    now = dynamics_sha256(task, ref.settings.dynamics)
+    then = ref.info.get("dynamics_sha256")
+    if now != then:
+        return (f"it was made with dynamics weights {str(then)[:12]}, and the weights in use are "
+                f"{str(now)[:12]}")
+    got = fly_rollout(task, "random", 0, ref.settings.planner, dynamics=ref.settings.dynamics).oracle_return
+    if not np.isclose(got, float(ref.random_returns[0]), rtol=_REPLAY_RTOL, atol=1e-12):
+        return (f"replaying its first random rollout gives return {got:.6g}, not the stored "
+                f"{float(ref.random_returns[0]):.6g} (the simulator, task or oracle changed)")
+    return None
+
+
+def not_serving_reason(have: ReferenceSettings, want: ReferenceSettings) -> str:
+    """Which settings keep data made with `have` from serving a request for `want`."""
+    if have.rollouts < want.rollouts or have.eval_trajectories < want.eval_trajectories:
+        return (f"it holds {have.rollouts} rollouts and {have.eval_trajectories} evaluation trajectories, "
+                f"fewer than the {want.rollouts} and {want.eval_trajectories} asked for")
+    a, b = have.to_dict(), want.to_dict()
+    diff = [k for k in a if k not in ("rollouts", "eval_trajectories") and a[k] != b[k]]
+    return "it was made with other " + ", ".join(f"{k} ({a[k]!r}, not {b[k]!r})" for k in diff)
 
 
 def serves(have: ReferenceSettings, want: ReferenceSettings) -> bool:
@@ -358,18 +378,30 @@ def load_reference(settings: ReferenceSettings, progress: Progress | None = None
     """
     exact = cache_path(settings)
     cached = sorted(cache_dir().glob(f"reference_{settings.task}_*.npz"), key=lambda p: (p != exact, p.name))
-    for origin, path in [("asset", asset_path(settings.task))] + [("cache", p) for p in cached]:
+    asset = asset_path(settings.task)
+    asset_why = f"there is no {asset.name}"
+    for origin, path in [("asset", asset)] + [("cache", p) for p in cached]:
         if not path.is_file():
             continue
         try:
             ref = ReferenceData.from_bytes(path.read_bytes(), source=str(path))
-        except (JetxError, OSError):
-            continue  # a damaged cache file is rebuilt, never trusted
-        if serves(ref.settings, settings) and replay_matches(ref):
-            return subset(ref, settings), origin
+        except (JetxError, OSError) as exc:  # a damaged file is rebuilt, never trusted
+            why = f"it cannot be read ({exc})"
+        else:
+            why = (not_serving_reason(ref.settings, settings) if not serves(ref.settings, settings)
+                   else stale_reason(ref))
+            if why is None:
+                return subset(ref, settings), origin
+        if origin == "asset":
+            asset_why = why
     if not build:
-        raise JetxError(f"no reference data for {settings.task} with these settings (expected {exact})")
+        raise JetxError(f"no reference data for {settings.task} with these settings (the shipped {asset.name} "
+                        f"is not used: {asset_why})")
+    if progress is not None:  # say why the minutes of building are spent
+        sys.stderr.write(f"reference data for {settings.task}: the shipped {asset.name} is not used: {asset_why}; "
+                         "building it\n")
     ref = build_reference(settings, progress)
+    ref.info["asset_not_used"] = asset_why
     try:
         exact.parent.mkdir(parents=True, exist_ok=True)
         tmp = exact.with_suffix(f".tmp{os.getpid()}")

@@ -160,7 +160,7 @@ def test_bad_options(tmp_path, capsys) -> None:
     p = _write(tmp_path / "p.csv", GOOD_P)
     base = ["fit", "--trajectories", str(t), "--preferences", str(p), "--out", str(tmp_path / "x.json")]
     for extra, expect in ((["--split", "gini"], "split must be one of"), (["--alpha", "-1"], "alpha must be"),
-                          (["--max-leaves", "0"], "max_leaves must be"), (["--features", "alt,nope"], "'nope'"),
+                          (["--max-leaves", "0"], "'--max-leaves'"), (["--features", "alt,nope"], "'nope'"),
                           (["--sign", "up"], "return_sign must be")):
         code, _, err = run(base + extra, capsys)
         assert code == 2 and expect in err and err.count("\n") == 1, err

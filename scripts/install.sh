@@ -1,13 +1,31 @@
 #!/usr/bin/env bash
 # Installs everything jetx needs on a fresh Debian machine: system packages (Graphviz's `dot`,
-# Chromium for the browser tests), torch, and jetx itself with its test extras. Safe to re-run.
+# Chromium for the browser tests, python3-venv), torch, and jetx itself with its test extras, into a
+# virtual environment. Safe to re-run.
+#
+# Where it installs: into the active virtual environment ($VIRTUAL_ENV) if there is one, else into
+# .venv in the repository (made here, with the `python3` first on PATH; $PYTHON picks another). Debian's
+# own python3 refuses `pip install` into itself (PEP 668, "externally-managed-environment"), so the
+# install never runs pip with a system Python: that Python only makes the environment. `.venv` always
+# leads to the environment used (a link when it was an active one), so the README's commands name
+# `.venv/bin/jetx` and `.venv/bin/python` and run there whatever python3 is first on PATH.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-PY=${PYTHON:-python3}
+ROOT=$PWD
+
+if [ -n "${VIRTUAL_ENV:-}" ] && [ -x "$VIRTUAL_ENV/bin/python" ]; then
+  VENV=$VIRTUAL_ENV
+else
+  VENV=$ROOT/.venv
+fi
+BASE_PY=${PYTHON:-python3}
 
 need_apt=()
 command -v dot >/dev/null 2>&1 || need_apt+=(graphviz)
 command -v chromium >/dev/null 2>&1 || need_apt+=(chromium)
+if [ ! -x "$VENV/bin/python" ] && ! "$BASE_PY" -c "import ensurepip, venv" >/dev/null 2>&1; then
+  need_apt+=(python3-venv)  # Debian ships venv's pip bootstrap separately
+fi
 if [ ${#need_apt[@]} -gt 0 ]; then
   if [ "$(id -u)" = 0 ]; then SUDO=""; elif command -v sudo >/dev/null 2>&1; then SUDO="sudo"; else SUDO=none; fi
   if [ "$SUDO" = none ]; then
@@ -19,6 +37,12 @@ if [ ${#need_apt[@]} -gt 0 ]; then
   fi
 fi
 
+if [ ! -x "$VENV/bin/python" ]; then
+  echo "jetx install: creating the virtual environment $VENV"
+  "$BASE_PY" -m venv "$VENV"
+fi
+PY=$VENV/bin/python
+
 # torch first, pinned: a bare `torch` requirement on a machine with no torch would pull a multi-GB
 # CUDA build; here torch==2.13.0 resolves to the CPU build on local disk. An existing torch is kept.
 if ! "$PY" -c "import torch" >/dev/null 2>&1; then
@@ -29,3 +53,13 @@ fi
 extras="test"
 if [ "${JETX_NO_RAY:-0}" != 1 ]; then extras="test,cluster"; fi
 "$PY" -m pip install -q -e ".[$extras]"
+
+# .venv is where the README's commands find the environment: a link to the active one, if that was used.
+if [ "$VENV" != "$ROOT/.venv" ]; then
+  if [ -L "$ROOT/.venv" ] || [ ! -e "$ROOT/.venv" ]; then
+    ln -sfn "$VENV" "$ROOT/.venv"
+  else
+    echo "jetx install: installed into the active $VENV; $ROOT/.venv is another environment" >&2
+  fi
+fi
+echo "jetx install: done; run jetx as .venv/bin/jetx (or activate it: source .venv/bin/activate)"

@@ -212,13 +212,13 @@ def runs_cmd(
 @app.command("explain")
 def explain_cmd(
     target: Path = typer.Argument(..., help="A run folder (jetx train) or a tree JSON (jetx fit)."),
-    update: Optional[int] = typer.Option(None, "--update", min=1, help="Which update of a run (default the last)."),
-    leaf: Optional[int] = typer.Option(None, "--leaf", min=1, help="Trace this leaf's reward to its trajectories."),
+    update: Optional[int] = typer.Option(None, "--update", help="Which update of a run (default the last)."),
+    leaf: Optional[int] = typer.Option(None, "--leaf", help="Trace this leaf's reward to its trajectories."),
     compare: Optional[tuple[int, int]] = typer.Option(
         None, "--compare", help="Two leaves: the preferences that make one worth more than the other."
     ),
-    traj: Optional[int] = typer.Option(None, "--traj", min=0, help="Tell this trajectory's story as a nested program."),
-    t: Optional[int] = typer.Option(None, "--t", min=0, help="With --traj: explain this timestep."),
+    traj: Optional[int] = typer.Option(None, "--traj", help="Tell this trajectory's story as a nested program."),
+    t: Optional[int] = typer.Option(None, "--t", help="With --traj: explain this timestep."),
     counterfactual: bool = typer.Option(
         False, "--counterfactual", help="With --traj and --t: the smallest changes that would score more."
     ),
@@ -255,7 +255,7 @@ def tree_cmd(
     out: Optional[Path] = typer.Option(
         None, "--out", "-o", help="Output file: .svg, .pdf, .png or .dot (default: print the dot source)."
     ),
-    update: Optional[int] = typer.Option(None, "--update", min=1, help="Which update of a run (default the last)."),
+    update: Optional[int] = typer.Option(None, "--update", help="Which update of a run (default the last)."),
     features: Optional[str] = typer.Option(
         None, "--features", help="Draw only the subtree splitting on these features, e.g. dist,alt."
     ),
@@ -278,7 +278,7 @@ def report_cmd(
     series: Optional[str] = typer.Option(
         None, "--series", help="Features of the trajectory time series (default: the oracle's)."
     ),
-    update: Optional[int] = typer.Option(None, "--update", min=1, help="Update of the first run to show (default last)."),
+    update: Optional[int] = typer.Option(None, "--update", help="Update of the first run to show (default last)."),
     window: int = typer.Option(1, "--window", min=1, max=MAX_EPISODES, help="Sliding window of the learning-curve medians, in episodes."),
 ) -> None:
     """Write one self-contained HTML report (offline plotly) of one or several runs."""
@@ -295,11 +295,11 @@ def report_cmd(
 @app.command("view")
 def view_cmd(
     run: Path = typer.Argument(..., help="A run folder (jetx train)."),
-    update: Optional[int] = typer.Option(None, "--update", min=1, help="Reward-tree update whose leaves to show (default last)."),
+    update: Optional[int] = typer.Option(None, "--update", help="Reward-tree update whose leaves to show (default last)."),
     host: str = typer.Option("127.0.0.1", "--host", help="Address to listen on (other than loopback: anyone who can reach it sees the run)."),
     port: int = typer.Option(8080, "--port", min=0, max=65535, help="Port to listen on (0: any free port)."),
-    traj: Optional[int] = typer.Option(None, "--traj", min=0, help="Trajectory to choose first (default: best oracle return)."),
-    leaf: Optional[int] = typer.Option(None, "--leaf", min=1, help="Start with only the trajectories visiting this leaf."),
+    traj: Optional[int] = typer.Option(None, "--traj", help="Trajectory to choose first (default: best oracle return)."),
+    leaf: Optional[int] = typer.Option(None, "--leaf", help="Start with only the trajectories visiting this leaf."),
 ) -> None:
     """Serve a 3D web viewer of the run's flights, coloured by leaf or return, until Ctrl-C."""
     from jetx.viz.viewer import serve
@@ -313,7 +313,7 @@ def replay_cmd(
     traj: list[int] = typer.Option(..., "--traj", help="Trajectory id to replay (repeatable)."),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output: .rrd (Rerun) or .acmi (Tacview)."),
     spawn: bool = typer.Option(False, "--spawn", help="Open the Rerun viewer (with --out X.rrd: also write it)."),
-    update: Optional[int] = typer.Option(None, "--update", min=1, help="Reward-tree update whose leaves to show (default last)."),
+    update: Optional[int] = typer.Option(None, "--update", help="Reward-tree update whose leaves to show (default last)."),
     rate: Optional[float] = typer.Option(None, "--rate", help="Pose samples per second, 0 < rate <= 1000 (default 10)."),
     ref_lat: Optional[float] = typer.Option(None, "--ref-lat", help="Tacview: latitude of the local origin (default 54.0)."),
     ref_lon: Optional[float] = typer.Option(None, "--ref-lon", help="Tacview: longitude of the local origin (default 3.0)."),
@@ -455,8 +455,7 @@ def main(argv: Optional[list[str]] = None) -> None:
             raise
     for w in caught:
         typer.echo(f"warning: {_one_line(w.message)}", err=True)
-    if isinstance(code, int) and code:
-        sys.exit(code)
+    sys.exit(code if isinstance(code, int) else 0)
 
 
 if __name__ == "__main__":

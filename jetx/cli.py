@@ -108,6 +108,29 @@ def score_cmd(
     score_command(tree, trajectories, out, per_step)
 
 
+@app.command("query")
+def query_cmd(
+    trajectories: Path = typer.Option(..., "--trajectories", help="Trajectories CSV or Parquet (as jetx fit)."),
+    preferences: Optional[Path] = typer.Option(
+        None, "--preferences", help="Preferences answered so far (as jetx fit); may be empty or left out for "
+        "the first round. Pairs in it are never asked again."),
+    n: int = typer.Option(10, "--n", help="How many pairs to ask next."),
+    strategy: str = typer.Option("random", "--strategy", help="random (the paper's), disagreement or structure "
+                                 "(docs/query.md)."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Also write the pairs to this CSV (or .parquet)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the strategy's random draws (same seed, same pairs)."),
+    features: Optional[str] = typer.Option(None, "--features", help="Comma-separated feature columns "
+                                           "(default: every numeric column besides traj and t)."),
+    split: str = typer.Option("0-1", "--split", help="Split criterion of the trees a strategy fits: 0-1 or var."),
+    sign: str = typer.Option("positive", "--sign", help="Sign of the return estimates of those trees."),
+    annotator: Optional[str] = typer.Option(None, "--annotator", help="Learn from this annotator's answers only."),
+) -> None:
+    """Print the next pairs of logged flights to ask an expert about (a,b,why as CSV), skipping answered ones."""
+    from jetx.trainer.commands.query import query_command
+
+    query_command(trajectories, preferences, n, strategy, out, seed, features, split, sign, annotator)
+
+
 # --- PETS agent -----------------------------------------------------------------------------------
 
 
@@ -169,6 +192,9 @@ def train_cmd(
     annotator: Optional[str] = typer.Option(
         None, "--annotator", help="Who labels: oracle (default), human (anyone in a `jetx label` session; the "
         "loop waits for answers) or one person's name (only their answers: their own tree)."),
+    query: Optional[str] = typer.Option(
+        None, "--query", help="How each new flight's partners are chosen: random (default, the paper's), "
+        "disagreement or structure (see docs/query.md)."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar or summary."),
 ) -> None:
     """Learn a reward model online from oracle preferences with a PETS agent (no options: a short demo)."""
@@ -176,7 +202,8 @@ def train_cmd(
     from jetx.trainer.commands.train import train_command
 
     overrides = dict(task=task, model=model, episodes=episodes, prefs=prefs, seed=seed, beta=beta, gamma=gamma,
-                     epsilon=epsilon, alpha=alpha, max_leaves=max_leaves, dynamics=dynamics, annotator=annotator)
+                     epsilon=epsilon, alpha=alpha, max_leaves=max_leaves, dynamics=dynamics, annotator=annotator,
+                     query=query)
     train_command(run, resume_dir, overrides, quiet, config_file=config, people=HumanAnnotator)
 
 
@@ -243,6 +270,26 @@ def explain_cmd(
         target, update=update, leaf=leaf, compare=compare, traj=traj, t=t, counterfactual=counterfactual,
         trajectories=trajectories, preferences=preferences, task=task, fmt=fmt, max_changes=max_changes,
     ))
+
+
+@app.command("verify")
+def verify_cmd(
+    target: Path = typer.Argument(..., help="A run folder (jetx train) or a tree JSON (jetx fit)."),
+    conditions: list[str] = typer.Argument(..., help="The region, e.g. \"alt < 50\" or \"alt < 50 and dist >= 10\" "
+                                           "(several arguments are joined with and)."),
+    update: Optional[int] = typer.Option(None, "--update", help="Which update of a run (default the last)."),
+    trajectories: Optional[Path] = typer.Option(
+        None, "--trajectories", help="With a tree JSON: its training trajectories, for exact timestep counts."),
+    preferences: Optional[Path] = typer.Option(None, "--preferences", help="With a tree JSON: its preferences."),
+    as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
+) -> None:
+    """Exactly what a reward tree rewards over a region of feature space: the leaves meeting it, the reward
+    range inside and outside, whether every reward inside is below (above) every reward outside, and the
+    share of training timesteps there."""
+    from jetx.explain.verify import verify_command
+
+    typer.echo(verify_command(target, conditions, update=update, trajectories=trajectories,
+                              preferences=preferences, fmt="json" if as_json else "text"))
 
 
 # --- tree diagrams and reports --------------------------------------------------------------------
@@ -388,12 +435,14 @@ def label_cmd(
     budget: Optional[int] = typer.Option(None, "--budget", help="Answers each annotator should give in this "
                                          "run (default: until the queue is empty)."),
     require_token: bool = typer.Option(False, "--require-token", help="Demand the token on loopback too."),
+    query: str = typer.Option("random", "--query", help="How the pairs after the run's asked ones are chosen: "
+                              "random (the queue's own order), disagreement or structure (docs/query.md)."),
 ) -> None:
     """Label pairs of flights in the browser: 3D playback side by side or overlaid, answers saved at once."""
     from jetx.label.session import serve_labels
 
     serve_labels(run, annotator, host=host, port=port, mode=queue, budget=budget,
-                 require_token=True if require_token else None)
+                 require_token=True if require_token else None, query=query)
 
 
 @app.command("experts")

@@ -31,6 +31,7 @@ import numpy as np
 from jetx.errors import JetxError
 from jetx.label.queue import Request, pair_key
 from jetx.trainer.loop.annotators import ANY_HUMAN, check_annotator
+from jetx.trainer.loop.query import FitSettings, QueryData
 from jetx.trainer.loop.store import RunStore
 from jetx.trainer.flight.trajectory import Trajectory
 
@@ -271,6 +272,29 @@ def read_state(store: RunStore, annotator: str) -> RunState:
            tuple(requests), store.status, episodes_done(store))
     return RunState(ids, answers, pending, requests, store.status, episodes_done(store),
                     loop_annotator(store.config), sig)
+
+
+def query_data(store: RunStore, annotator: str) -> QueryData:
+    """What an active queue strategy looks at: every stored trajectory's features and `annotator`'s own
+    answers between them (stored and staged), with the run's reward-tree settings."""
+    from jetx.trainer.flight.features import FEATURE_NAMES
+
+    X, traj = store.features()
+    ids = set(np.unique(traj).tolist())
+    prefs = store.preferences(annotator)
+    rows = [(int(a), int(b), float(p)) for a, b, p in zip(prefs.a, prefs.b, prefs.p)]
+    rows += [(s.a, s.b, s.p) for s in staged_answers(store) if s.annotator == annotator]
+    rows = [r for r in rows if r[0] in ids and r[1] in ids]
+    config = store.config if isinstance(store.config, dict) else {}
+    train = config.get("train") if isinstance(config.get("train"), dict) else {}
+    sign = train.get("return_sign") or ("negative" if config.get("task") == "land" else "positive")
+    fit = FitSettings("var" if train.get("model") == "tree-var" else "0-1", float(train.get("alpha", 2.5e-3)),
+                      int(train.get("max_leaves", 100)), str(sign))
+    if X.shape[0] == 0:
+        X = np.zeros((0, len(FEATURE_NAMES)))
+    return QueryData(X, traj, np.array([r[0] for r in rows], dtype=np.int64),
+                     np.array([r[1] for r in rows], dtype=np.int64), np.array([r[2] for r in rows]),
+                     FEATURE_NAMES, fit)
 
 
 # -- recording and undoing --------------------------------------------------------------------------

@@ -17,6 +17,11 @@ Order of the queue, first to last:
       replacement from the earlier ones (seeded per trajectory).
    mode ``all``: every pair of the run, the ones other annotators answered first (in arrival order),
    then the rest in a seeded random order.
+   With an active pair-selection strategy (``query`` other than ``random``, `jetx.trainer.loop.query`),
+   the part after the replayed / others' pairs is instead **query**: the strategy's next `query_batch`
+   pairs among every pair of the run this annotator has not answered, judged on this annotator's own
+   answers (`query_data`) with a generator seeded by (seed, number of the annotator's answers), so it is
+   recomputed, deterministically, after each answer.
 3. Pairs skipped in this session go to the end, in the order they were skipped (a skip is not an
    answer: it is not stored, and after a restart the pair is back in its place).
 
@@ -36,9 +41,12 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
+from jetx.trainer.loop.query import QueryData, candidate_pairs, select_pairs
+
 MODES = ("online", "all")
 DEFAULT_K_BATCH = 5  # the paper's K_batch = K_max / N_max = 1000 / 200
-SOURCES = ("training", "replay", "online", "all")
+SOURCES = ("training", "replay", "online", "all", "query")
+QUERY_BATCH = 5  # pairs an active strategy puts in the queue at a time
 
 
 def pair_key(a: int, b: int) -> tuple[int, int]:
@@ -62,7 +70,7 @@ class Pair:
 
     Attributes:
         a, b: trajectory ids in presentation order.
-        source: 'training', 'replay', 'online' or 'all' (see the module docstring).
+        source: 'training', 'replay', 'online', 'all' or 'query' (see the module docstring).
         episode: for 'training', the loop episode that waits for the answer.
     """
 
@@ -126,6 +134,9 @@ def build_queue(
     seed: int = 0,
     deferred: Sequence[tuple[int, int]] = (),
     budget: int | None = None,
+    query: str = "random",
+    query_data: QueryData | None = None,
+    query_batch: int = QUERY_BATCH,
 ) -> list[Pair]:
     """The annotator's queue, first pair first (see the module docstring for the order).
 
@@ -141,6 +152,11 @@ def build_queue(
         seed: seed of the partner draws, the 'all' order and the presentation order.
         deferred: pairs skipped in this session (unordered keys or either order), oldest skip first.
         budget: cap on this annotator's answers in the run (None: no cap).
+        query: pair-selection strategy of the pairs after the replayed ones ('random': the online / all
+            order above).
+        query_data: what an active strategy looks at: the run's trajectories and this annotator's answers
+            (needed unless query is 'random').
+        query_batch: how many pairs an active strategy puts in the queue.
     """
     if mode not in MODES:
         raise ValueError(f"unknown queue mode {mode!r}; modes are: {', '.join(MODES)}")
@@ -162,7 +178,18 @@ def build_queue(
     for a, b, who in answers:
         if who != annotator and int(a) in valid and int(b) in valid:
             others_first.append((int(a), int(b)))
-    if mode == "online":
+    if query != "random":
+        if query_data is None:
+            raise ValueError(f"query strategy {query!r} needs query_data")
+        candidates = [(p, "replay" if mode == "online" else "all") for p in others_first]
+        exclude = taken | {pair_key(a, b) for a, b in others_first}
+        n = int(query_batch)
+        if budget is not None:
+            n = min(n, max(0, int(budget) - len(mine) - len(exclude - taken)))
+        rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 13, len(mine)])
+        picks = select_pairs(query, query_data, n, rng, candidates=candidate_pairs(traj_ids, exclude)) if n else []
+        candidates += [((q.a, q.b), "query") for q in picks]
+    elif mode == "online":
         candidates = [(p, "replay") for p in others_first]
         candidates += [(p, "online") for p in online_pairs(traj_ids, k_batch, seed)]
     else:

@@ -48,6 +48,7 @@ from jetx.errors import JetxError
 from jetx.label import answers as A
 from jetx.label.proxy import Route, TokenProxy, new_token
 from jetx.label.queue import DEFAULT_K_BATCH, MODES, Pair, build_queue, pair_key
+from jetx.trainer.loop.query import check_strategy
 from jetx.trainer.loop.store import RunStore, store_path
 from jetx.trainer.flight.trajectory import Trajectory
 from jetx.viz.mesh import JET_LENGTH_M, jet_mesh
@@ -206,6 +207,8 @@ class LabelApp:
         annotator: who answers (a valid name, see `jetx.label.answers.check_annotator`).
         mode: queue mode, 'online' or 'all' (`jetx.label.queue`).
         budget: cap on this annotator's answers in the run (None: no cap).
+        query: pair-selection strategy after the replayed pairs (`jetx.trainer.loop.query`; 'random': the
+            queue mode's own order).
         port: the viser port (0: any free one; the proxy is what browsers talk to).
         fps: playback updates per second.
         poll_s: how often the store is checked for changes made elsewhere.
@@ -214,7 +217,7 @@ class LabelApp:
 
     def __init__(self, run_dir: str | Path, annotator: str, mode: str = "online", budget: int | None = None,
                  port: int = 0, fps: float = DEFAULT_FPS, poll_s: float = 1.0,
-                 min_answer_s: float = MIN_ANSWER_S) -> None:
+                 min_answer_s: float = MIN_ANSWER_S, query: str = "random") -> None:
         import viser
 
         self.run_dir = store_path(run_dir).parent
@@ -223,7 +226,7 @@ class LabelApp:
             raise JetxError(f"unknown queue {mode!r}; queues are: {', '.join(MODES)}")
         if budget is not None and budget < 1:
             raise JetxError(f"--budget must be >= 1, got {budget}")
-        self.mode, self.budget = mode, budget
+        self.mode, self.budget, self.query = mode, budget, check_strategy(query)
         self.fps, self.poll_s, self.min_answer_s = float(fps), float(poll_s), float(min_answer_s)
         with self._store() as store:
             config = store.config
@@ -520,8 +523,9 @@ class LabelApp:
                 self._views.pop(pending.traj_id, None)  # a new pending flight replaces a stale view
                 self._views[pending.traj_id] = traj_view(pending.trajectory, pending.traj_id)
                 self._pending_key = (pending.traj_id, pending.created)
+            data = None if self.query == "random" else A.query_data(store, self.annotator)
             self._queue = build_queue(state.traj_ids, state.answers, self.annotator, self.mode, state.requests,
-                                      self.k_batch, self.seed, self._deferred, self.budget)
+                                      self.k_batch, self.seed, self._deferred, self.budget, self.query, data)
             if self.mode == "online" and self._feeds_loop(state):
                 # While the loop trains on this annotator's answers, their effort goes to its pairs only.
                 self._queue = [p for p in self._queue if p.source == "training"]
@@ -872,14 +876,14 @@ class LabelSession:
         run: the run folder.
         annotators: one or more annotator names (duplicates are an error).
         host, port: where browsers connect (port 0: any free port).
-        mode, budget: queue settings shared by all annotators.
+        mode, budget, query: queue settings shared by all annotators.
         require_token: demand a per-session token (None: only when `host` is not loopback).
         app_options: passed to each `LabelApp` (fps, poll_s, min_answer_s).
     """
 
     def __init__(self, run: str | Path, annotators: Sequence[str], host: str = "127.0.0.1",
                  port: int = DEFAULT_PORT, mode: str = "online", budget: int | None = None,
-                 require_token: bool | None = None, **app_options: Any) -> None:
+                 require_token: bool | None = None, query: str = "random", **app_options: Any) -> None:
         names = [check_annotator(n) for n in annotators]
         if not names:
             raise JetxError("give at least one --annotator")
@@ -890,6 +894,7 @@ class LabelSession:
             raise JetxError(f"unknown --queue {mode!r}; queues are: {', '.join(MODES)}")
         if budget is not None and budget < 1:
             raise JetxError(f"--budget must be >= 1, got {budget}")
+        check_strategy(query)
         self.run_dir = check_run(run)
         check_port_free(host, port)
         self.host = host
@@ -899,7 +904,7 @@ class LabelSession:
         self.apps: dict[str, LabelApp] = {}
         try:
             for name in names:
-                self.apps[name] = LabelApp(self.run_dir, name, mode=mode, budget=budget, **app_options)
+                self.apps[name] = LabelApp(self.run_dir, name, mode=mode, budget=budget, query=query, **app_options)
             self.tokens = {name: new_token() for name in names}
             routes = [Route(name, self.tokens[name] if self.require_token else name, app.port)
                       for name, app in self.apps.items()]
@@ -933,12 +938,12 @@ class LabelSession:
 
 def serve_labels(run: str | Path, annotators: Sequence[str], host: str = "127.0.0.1", port: int = DEFAULT_PORT,
                  mode: str = "online", budget: int | None = None, require_token: bool | None = None,
-                 out: Callable[[str], None] | None = None) -> None:
+                 out: Callable[[str], None] | None = None, query: str = "random") -> None:
     """`jetx label`: start the session, print each annotator's URL, serve until Ctrl-C or SIGTERM."""
     say = out or (lambda s: print(s, flush=True))
     session = LabelSession(run, annotators, host=host, port=port, mode=mode, budget=budget,
-                           require_token=require_token)
-    say(f"jetx label: {session.run_dir} ({mode} queue"
+                           require_token=require_token, query=query)
+    say(f"jetx label: {session.run_dir} ({mode} queue" + ("" if query == "random" else f", pairs by {query}")
         + ("" if budget is None else f", budget {budget} answers each") + ")")
     for name, url in session.urls().items():
         say(f"  {name}: {url}")

@@ -123,7 +123,8 @@ def train_command(run: str | None, resume_dir: str | None, overrides: dict[str, 
                              f"{cfg.task} --model tree --run runs/{cfg.task}-tree-0)\n")
     else:
         cfg = with_overrides(TrainConfig(), overrides)
-        run_dir = Path(run) if run is not None else Path("runs") / f"{cfg.task}-{cfg.model}-{cfg.seed}"
+        name = f"{cfg.task}-{cfg.model}-{cfg.seed}" + ("" if cfg.query == "random" else f"-{cfg.query}")
+        run_dir = Path(run) if run is not None else Path("runs") / name
     return _with_display(lambda prog, ref: train(cfg, run_dir, prog, ref, people), cfg, 0, quiet, run_dir)
 
 

@@ -7,8 +7,9 @@ come from; `train` is one readable loop over episodes. Per episode i (1-based):
    flies trajectory xi^i (trajectory id i - 1).
 2. **Ask**: the annotator (the task's B-Pref-style oracle with beta, gamma, epsilon, or people in
    `jetx label` sessions with ``annotator="human"`` or a name: the loop then waits for their answers, see
-   `jetx.label.human`) compares xi^i with k_i trajectories drawn uniformly without replacement from the
-   earlier ones, so no pair ever repeats. The loop learns from its own pairs only (preferences with an
+   `jetx.label.human`) compares xi^i with k_i earlier trajectories, each at most once, so no pair ever
+   repeats. Which ones is `TrainConfig.query`'s pair-selection strategy (`jetx.trainer.loop.query`):
+   ``random`` (the paper's protocol, the default) draws them uniformly without replacement. The loop learns from its own pairs only (preferences with an
    episode); answers labelling sessions add to a run without one are kept for `jetx experts`.
    The paper spreads K_max = 1000 preferences over N_max = 200 episodes (K_batch = K_max / N_max = 5) and
    the first episode has nothing to compare with; jetx keeps the budget exact: after episode i the graph
@@ -108,6 +109,10 @@ class TrainConfig:
             (people in `jetx label` sessions; the first answer to each pair counts) or one person's name
             (only their answers count: that expert's own tree). People are asked through
             `jetx.label.human.HumanAnnotator`, and the loop waits for their answers.
+        query: how the new trajectory's k_i partners are chosen among the earlier trajectories, a strategy
+            of `jetx.trainer.loop.query.STRATEGIES`: 'random' (uniformly without replacement, the paper's
+            protocol; section "Online Learning Process"), or an active one ('disagreement',
+            'structure') that looks at the preferences so far and the reward trees they give.
     """
 
     task: str = "chase"
@@ -131,6 +136,7 @@ class TrainConfig:
     torch_threads: int = 1
     dynamics: str | None = None
     annotator: str = "oracle"
+    query: str = "random"
 
     def __post_init__(self) -> None:
         check_task(self.task)
@@ -166,6 +172,9 @@ class TrainConfig:
             raise JetxError("planner_elites must not exceed planner_candidates")
         if self.eval_trajectories < 2:
             raise JetxError(f"eval_trajectories must be >= 2, got {self.eval_trajectories}")
+        from jetx.trainer.loop.query import check_strategy
+
+        check_strategy(self.query)
         if self.annotator not in ("oracle", ANY_HUMAN):
             check_annotator(self.annotator)  # a person's name: letters, digits, '-', '_'
 
@@ -394,22 +403,22 @@ class _Loop:
         leaf_ids = self.model.apply(tr.features) if cfg.model in ("tree", "tree-var") else None
         t_fly = time.perf_counter() - t0
 
-        # 2. compare with k random earlier trajectories (never a repeated pair: each partner once)
+        # 2. compare with k earlier trajectories chosen by the query strategy (each partner once)
         t0 = time.perf_counter()
+        trajs = self.trajs + [tr]
+        X = np.concatenate([t.features for t in trajs])
+        owner = np.concatenate([np.full(t.length, i, dtype=np.int64) for i, t in enumerate(trajs)])
         k = n_new_prefs(cfg, e, len(self.a))
-        partners = rs.pairs.choice(traj_id, size=k, replace=False) if k else np.zeros(0, dtype=np.int64)
+        partners = self._partners(traj_id, k, X, owner, rs.pairs)
         labels = ask(self.annotator, e, traj_id, tr, [(int(j), self.trajs[int(j)]) for j in partners], rs.labels)
         new_p = [lab.p for lab in labels]
         t_label = time.perf_counter() - t0
 
         # 3. refit on the whole graph
         t0 = time.perf_counter()
-        trajs = self.trajs + [tr]
         a = np.array(self.a + [traj_id] * k, dtype=np.int64)
         b = np.array(self.b + [int(j) for j in partners], dtype=np.int64)
         p = np.array(self.p + new_p, dtype=np.float64)
-        X = np.concatenate([t.features for t in trajs])
-        owner = np.concatenate([np.full(t.length, i, dtype=np.int64) for i, t in enumerate(trajs)])
         fit_info: dict[str, Any] = {}
         if cfg.model in ("tree", "tree-var"):
             model = fit_tree(cfg, X, owner, a, b, p, rs.fit)
@@ -454,6 +463,27 @@ class _Loop:
                          ("commit_s", t_commit)):
             self.timings[key] += val
         return row
+
+    def _partners(self, traj_id: int, k: int, X: np.ndarray, owner: np.ndarray,
+                  rng: np.random.Generator) -> np.ndarray:
+        """The k earlier trajectories (ids < traj_id) the new one is compared with, in asking order.
+
+        `random` draws ``rng.choice(traj_id, k, replace=False)``, the paper's protocol; active strategies
+        see the loop's preferences so far and its current tree (a tree of their own for NN runs).
+        """
+        if k == 0:
+            return np.zeros(0, dtype=np.int64)
+        from jetx.trainer.flight.features import FEATURE_NAMES
+        from jetx.trainer.loop.query import FitSettings, QueryData, partner_candidates, select_pairs
+
+        cfg = self.cfg
+        tree = self.model if cfg.model in ("tree", "tree-var") and self.store.n_updates else None
+        data = QueryData(X, owner, np.array(self.a, dtype=np.int64), np.array(self.b, dtype=np.int64),
+                         np.array(self.p, dtype=np.float64), FEATURE_NAMES,
+                         FitSettings("var" if cfg.model == "tree-var" else "0-1", cfg.alpha, cfg.max_leaves,
+                                     cfg.tree_return_sign), tree=tree)
+        chosen = select_pairs(cfg.query, data, k, rng, candidates=partner_candidates(traj_id, traj_id))
+        return np.array([q.b for q in chosen], dtype=np.int64)
 
     def _metrics(self, e: int, tr: Trajectory, model: Any, X: np.ndarray, owner: np.ndarray,
                  a: np.ndarray, b: np.ndarray, p: np.ndarray) -> dict[str, Any]:

@@ -237,14 +237,22 @@ def trajectories_from_table(table: Any, source: str, features: Sequence[str] | N
 
 
 def load_preferences(
-    path: str | Path, known: np.ndarray | None = None, known_source: str = ""
+    path: str | Path, known: np.ndarray | None = None, known_source: str = "", allow_empty: bool = False
 ) -> PreferenceTable:
-    """Read and validate a preferences file; `known` trajectory ids make unknown ids an error."""
+    """Read and validate a preferences file; `known` trajectory ids make unknown ids an error.
+
+    `allow_empty` accepts a file with no rows (an empty file, or only a header) as no preferences.
+    """
     import pyarrow as pa
 
     source = str(path)
+    empty = PreferenceTable(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), [], source)
+    if allow_empty and Path(path).is_file() and Path(path).stat().st_size == 0:
+        return empty
     table = read_table(path)
     names = list(table.column_names)
+    if allow_empty and table.num_rows == 0:
+        return empty
     for required in ("a", "b", "p"):
         if required not in names:
             raise JetxError(f"{source}: no '{required}' column (columns: {', '.join(names)})")

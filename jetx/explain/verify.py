@@ -334,13 +334,15 @@ class Verification:
         r = self.region
         lines = [f"region: {r}   [{self.header}]"]
         n_in = sum(leaf.inside for leaf in self.leaves)
-        lines.append(f"{len(self.leaves)} of {self.n_leaves} leaves meet the region ({n_in} lie wholly inside):")
+        lines.append(f"{len(self.leaves)} of {self.n_leaves} leaves meet the region, {n_in} of them wholly:")
         rows = []
         for leaf in self.leaves:
             steps = ("-" if leaf.train_steps_in_region is None
                      else f"{leaf.train_steps_in_region} of {leaf.train_steps}")
-            rows.append([str(leaf.leaf), f"{leaf.reward:+.4g}", "all" if leaf.inside else "part", steps, leaf.rule])
-        lines += text_table(["leaf", "reward", "inside", "training steps in region", "rule"], rows)
+            rows.append([str(leaf.leaf), f"{leaf.reward:+.4g}", "wholly" if leaf.inside else "partly", steps])
+        table = text_table(["leaf", "reward", "inside", "training steps in region"], rows)
+        rules = ["rule"] + [leaf.rule for leaf in self.leaves]
+        lines += [f"{line}  {rule}" for line, rule in zip(table, rules)]
         lo, hi = self.inside_range
         lines.append(f"reward inside the region: {lo:+.4g} .. {hi:+.4g}")
         if self.outside_range is None:
@@ -349,8 +351,8 @@ class Verification:
             olo, ohi = self.outside_range
             lines.append(f"reward outside the region: {olo:+.4g} .. {ohi:+.4g} "
                          f"({len(self.outside_leaves)} leaves have a part outside)")
-            lines.append(self._relation("below", self.below, self.witness_below))
-            lines.append(self._relation("above", self.above, self.witness_above))
+            lines.append(self._relation("below", self.below, self.witness_below, hi, olo))
+            lines.append(self._relation("above", self.above, self.witness_above, lo, ohi))
         a, b = self.train_steps_in_region
         if self.exact_share:
             lines.append(f"training timesteps in the region: {a} of {self.n_train_steps} ({pct(self.share[0])})")
@@ -361,19 +363,18 @@ class Verification:
         lines += [f"note: {n}" for n in self.notes]
         return "\n".join(lines)
 
-    def _relation(self, word: str, holds: bool | None, witness: tuple[int, int] | None) -> str:
-        verdict = "yes" if holds else "no"
-        text = f"every reward inside is {word} every reward outside: {verdict}"
-        if witness is not None:
-            a, b = witness
-            sign = "<" if word == "below" else ">"
-            if holds:
-                text += f" (leaf {a} inside {sign} leaf {b} outside)"
-            elif a == b:
-                text += f" (leaf {a} lies partly inside and partly outside)"
-            else:
-                text += f" (leaf {a} inside vs leaf {b} outside)"
-        return text
+    @staticmethod
+    def _relation(word: str, holds: bool | None, witness: tuple[int, int] | None, inside: float,
+                  outside: float) -> str:
+        text = f"every reward inside is {word} every reward outside: {'yes' if holds else 'no'}"
+        if witness is None:
+            return text
+        a, b = witness
+        which = "highest" if word == "below" else "lowest"
+        other = "lowest" if word == "below" else "highest"
+        if not holds and a == b:
+            return text + f" (leaf {a} lies partly inside and partly outside)"
+        return text + (f" ({which} inside {inside:+.4g}, leaf {a}; {other} outside {outside:+.4g}, leaf {b})")
 
     def to_markdown(self) -> str:
         return "```text\n" + self.to_text() + "\n```"

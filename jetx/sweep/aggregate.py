@@ -12,6 +12,9 @@ defaults, the paper's main-experiment settings.
   setting at its base value: median and interquartile range of ORR and of the final rank correlation per
   task, model and value, and the NN-minus-tree difference of the medians averaged over the tasks that
   have both.
+* **Grid cells** (when two or more settings vary, e.g. a pair-selection strategy x a preference budget in
+  a grid sweep): median, quartiles and minimum of ORR and the median rank correlation per task, model and
+  combination of the varied settings, so cells that vary several settings at once are read too.
 
 Medians and quartiles are numpy's (linear interpolation between order statistics), as in Figure 4.
 """
@@ -42,11 +45,12 @@ TASK_ORDER = ("follow", "chase", "land")
 MODEL_ORDER = ("nn", "tree", "tree-var", "oracle")
 MODEL_LABELS = {"nn": "NN", "tree": "Tree (0-1)", "tree-var": "Tree (var)", "oracle": "Oracle"}
 # Settings in the order the reports show them (the paper's four studies first); others follow.
-FACTOR_ORDER = ("prefs", "episodes", "error_rate", "gamma", "beta", "alpha", "epsilon", "max_leaves")
+FACTOR_ORDER = ("prefs", "episodes", "error_rate", "gamma", "beta", "alpha", "epsilon", "max_leaves", "query")
 FACTOR_LABELS = {"prefs": "preferences K_max", "episodes": "trajectories N_max",
                  "error_rate": "oracle error rate (calibrated beta)", "gamma": "oracle myopia gamma",
                  "beta": "oracle temperature beta", "alpha": "tree size penalty alpha",
-                 "epsilon": "oracle mistake rate epsilon", "max_leaves": "tree size limit L_max"}
+                 "epsilon": "oracle mistake rate epsilon", "max_leaves": "tree size limit L_max",
+                 "query": "pair-selection strategy"}
 _NOT_FACTORS = ("task", "model", "seed", "torch_threads", "dynamics")
 
 
@@ -429,6 +433,60 @@ def sensitivity_markdown(points: list[SensitivityPoint], gaps: list[GapPoint], d
     return "\n".join(out)
 
 
+@dataclass
+class GridCell:
+    """Repeats of one task, model and combination of the varied settings."""
+
+    task: str
+    model: str
+    point: dict[str, Any]
+    orr: Stats
+    rank_corr: Stats
+
+
+def grid_cells(data: SweepData) -> list[GridCell]:
+    """Every (task, model, varied-settings combination) with finished, evaluated runs, in the paper's
+    task and model order, then by the settings' values."""
+    groups: dict[tuple[str, str, tuple[str, ...]], tuple[dict[str, Any], list[RunRecord]]] = {}
+    for r in data.runs:
+        if r.complete:
+            point = {f: r.settings.get(f) for f in data.varied}
+            key = (r.task, r.model, tuple(format_value(v) for v in point.values()))
+            groups.setdefault(key, (point, []))[1].append(r)
+
+    def sort_key(item: tuple) -> tuple:
+        (task, model, _), (point, _) = item
+        vals = tuple((v is None, v if isinstance(v, (int, float)) else 0, str(v)) for v in point.values())
+        return (_order(task, TASK_ORDER), task, _order(model, MODEL_ORDER), model, vals)
+
+    return [GridCell(task, model, point, Stats.of(r.orr for r in runs), Stats.of(r.rank_corr for r in runs))
+            for (task, model, _), (point, runs) in sorted(groups.items(), key=sort_key)]
+
+
+def grid_markdown(cells: list[GridCell], data: SweepData) -> str:
+    """One row per grid cell: median [IQR] and minimum ORR, median rank correlation, repeats."""
+    head = ["task", "model", *data.varied, "repeats", "median ORR [IQR]", "min ORR", "median rank corr."]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for c in cells:
+        vals = [format_value(v) for v in c.point.values()]
+        lines.append("| " + " | ".join([c.task, MODEL_LABELS.get(c.model, c.model), *vals, str(c.orr.n),
+                                        f"{_f(c.orr.median)} [{_f(c.orr.q1)}, {_f(c.orr.q3)}]",
+                                        _f(c.orr.minimum), _f(c.rank_corr.median)]) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def grid_csv(cells: list[GridCell], data: SweepData) -> str:
+    """The grid cells as CSV (full precision)."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["task", "model", *data.varied, "repeats", "orr_median", "orr_q1", "orr_q3", "orr_min",
+                "rank_corr_median"])
+    for c in cells:
+        w.writerow([c.task, c.model, *[format_value(v) for v in c.point.values()], c.orr.n, c.orr.median,
+                    c.orr.q1, c.orr.q3, c.orr.minimum, c.rank_corr.median])
+    return buf.getvalue()
+
+
 def _order(x: str, order: Sequence[str]) -> int:
     return order.index(x) if x in order else len(order)
 
@@ -437,7 +495,8 @@ def _order(x: str, order: Sequence[str]) -> int:
 
 
 def write_tables(data: SweepData, folder: Path) -> dict[str, Path]:
-    """Write table1.md, table1.csv and (when something varies) sensitivity.md / .csv into `folder`."""
+    """Write table1.md, table1.csv, (when something varies) sensitivity.md / .csv and (when two or more
+    settings vary) grid.md / .csv into `folder`."""
     rows = table1(data)
     paths = {}
     header = (f"# {data.name}: oracle regret ratio (Table 1 shape)\n\n"
@@ -455,6 +514,13 @@ def write_tables(data: SweepData, folder: Path) -> dict[str, Path]:
                                            + sensitivity_markdown(points, gaps, data))
         paths["sensitivity_csv"] = folder / "sensitivity.csv"
         paths["sensitivity_csv"].write_text(sensitivity_csv(points, gaps))
+    if len(data.varied) >= 2:
+        cells = grid_cells(data)
+        paths["grid_md"] = folder / "grid.md"
+        paths["grid_md"].write_text(f"# {data.name}: every cell of the grid\n\nFinished, evaluated runs per task, "
+                                    "model and combination of the varied settings.\n\n" + grid_markdown(cells, data))
+        paths["grid_csv"] = folder / "grid.csv"
+        paths["grid_csv"].write_text(grid_csv(cells, data))
     return paths
 
 

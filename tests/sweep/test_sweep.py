@@ -312,6 +312,25 @@ def test_sensitivity_medians_and_nn_minus_tree_gap_by_hand(tmp_path):
     assert Path(result["paths"]["sensitivity_md"]).read_text().count("(base)") == 2
 
 
+def test_grid_cells_of_two_varied_settings_by_hand(tmp_path):
+    _manifest(tmp_path, {"episodes": 20, "prefs": 100}, {"query": ["random", "structure"], "prefs": [50, 100]})
+    table = {("random", 100): (0.1, 0.3), ("random", 50): (0.5, 0.7), ("structure", 50): (0.2, 0.4, 0.0),
+             ("structure", 100): (None,)}  # never evaluated: no cell
+    for (query, prefs), orrs in table.items():
+        for seed, orr in enumerate(orrs):
+            _hand_run(tmp_path, "chase", "tree", seed, orr, tau=0.5, **{"query": query, "prefs": prefs})
+    data = agg.load_sweep(tmp_path)
+    cells = agg.grid_cells(data)
+    got = [(c.point["query"], c.point["prefs"], c.orr.n, c.orr.median, c.orr.minimum) for c in cells]
+    assert data.varied == ["prefs", "query"]  # the reports' setting order: the paper's studies first
+    assert got == [("random", 50, 2, pytest.approx(0.6), 0.5), ("structure", 50, 3, pytest.approx(0.2), 0.0),
+                   ("random", 100, 2, pytest.approx(0.2), 0.1)]
+    md = agg.grid_markdown(cells, data)
+    assert "| chase | Tree (0-1) | 50 | structure | 3 | .200 [.100, .300] | .000 | .500 |" in md
+    paths = agg.write_tables(data, tmp_path)
+    assert paths["grid_md"].read_text().endswith(md) and "50,structure,3,0.2" in paths["grid_csv"].read_text()
+
+
 def test_sensitivity_leaves_out_runs_still_in_flight(tmp_path):
     """A noisy run in flight has no recorded target error rate yet: it must not become a row of its own."""
     _manifest(tmp_path, {"episodes": 20, "prefs": 100, "error_rate": 0.0}, {"error_rate": [0.3]})

@@ -127,6 +127,7 @@ def curve(split: dict[str, Any], strategy: str, budgets: tuple[int, ...], seed: 
 def study(args: argparse.Namespace) -> dict[str, Any]:
     strategies = args.strategies.split(",")
     budgets = tuple(int(x) for x in args.budgets.split(","))
+    active_budgets = tuple(k for k in budgets if args.max_active is None or k <= args.max_active)
     tasks = ["synthetic"] if args.data == "synthetic" else args.tasks.split(",")
     out: dict[str, Any] = {}
     for task in tasks:
@@ -150,21 +151,22 @@ def study(args: argparse.Namespace) -> dict[str, Any]:
                 beta = float(split["beta_for"](args.error_rate))
             for s in strategies:
                 t0 = time.perf_counter()
-                c = curve(split, s, budgets, seed, sign, beta, pair_accuracy)
+                c = curve(split, s, budgets if s == "random" else active_budgets, seed, sign, beta, pair_accuracy)
                 c["wall_s"] = time.perf_counter() - t0
                 res[s]["per_seed"].append(c)
                 print(f"{task} seed {seed} {s:12s} " + " ".join(f"{k}:{v:.3f}" for k, v in c["accuracy"].items())
                       + f"  ({c['wall_s']:.0f} s, selection {c['select_cpu_s']:.1f} CPU s)", flush=True)
         for s in strategies:
             per = res[s]["per_seed"]
-            res[s]["median"] = {k: statistics.median(c["accuracy"][k] for c in per) for k in budgets}
-            res[s]["q25"] = {k: float(np.percentile([c["accuracy"][k] for c in per], 25)) for k in budgets}
-            res[s]["q75"] = {k: float(np.percentile([c["accuracy"][k] for c in per], 75)) for k in budgets}
+            ks = budgets if s == "random" else active_budgets
+            res[s]["median"] = {k: statistics.median(c["accuracy"][k] for c in per) for k in ks}
+            res[s]["q25"] = {k: float(np.percentile([c["accuracy"][k] for c in per], 25)) for k in ks}
+            res[s]["q75"] = {k: float(np.percentile([c["accuracy"][k] for c in per], 75)) for k in ks}
             res[s]["select_cpu_s_per_seed"] = statistics.median(c["select_cpu_s"] for c in per)
         if "random" in res and budgets[-1] in res["random"]["median"]:
             goal = res["random"]["median"][budgets[-1]]
             for s in strategies:
-                reach = [k for k in budgets if res[s]["median"][k] >= goal]
+                reach = [k for k in res[s]["median"] if res[s]["median"][k] >= goal]
                 res[s][f"first_budget_reaching_random_{budgets[-1]}"] = reach[0] if reach else None
         out[task] = res
     return out
@@ -219,6 +221,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--strategies", default="random,disagreement,structure")
     parser.add_argument("--budgets", default=",".join(map(str, BUDGETS)))
+    parser.add_argument("--max-active", type=int, default=None,
+                        help="largest budget of the active strategies (default: all of --budgets; random always)")
     parser.add_argument("--error-rate", type=float, default=0.0, help="oracle mistake rate (0: deterministic)")
     parser.add_argument("--speed-only", action="store_true", help="only time `jetx query` at the paper's scale")
     parser.add_argument("--no-speed", action="store_true", help="skip the `jetx query` timing")
@@ -236,7 +240,7 @@ def main(argv: list[str] | None = None) -> int:
     if not args.speed_only:
         result["study"] = study(args)
         result["settings"] = {"data": args.data, "seeds": args.seeds, "budgets": args.budgets,
-                              "error_rate": args.error_rate}
+                              "max_active": args.max_active, "error_rate": args.error_rate}
     if not args.no_speed:
         result["speed"] = speed(args.repeats)
     result["load_avg_end"] = [round(x, 2) for x in os.getloadavg()]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from jetx.label.queue import (
@@ -98,3 +99,28 @@ def test_bad_arguments():
         build_queue([0, 1], [], "alice", mode="random")
     with pytest.raises(ValueError, match="budget"):
         build_queue([0, 1], [], "alice", budget=-1)
+
+
+def test_label_queue_asks_the_strategys_pairs_after_the_replayed_ones():
+    from jetx.trainer.loop.query import FitSettings, QueryData
+    from jetx.trainer.reward.synth import synthetic_problem
+
+    pr = synthetic_problem(n_traj=24, n_prefs=40, n_feat=4, min_len=5, max_len=8, seed=0)
+    ids = np.unique(pr.traj).tolist()
+    answers = [(int(a), int(b), "oracle") for a, b in zip(pr.a[:6], pr.b[:6])]
+    mine = [(int(a), int(b), "alice") for a, b in zip(pr.a[6:10], pr.b[6:10])]
+    data = QueryData(pr.X, pr.traj, pr.a[6:10], pr.b[6:10], pr.p[6:10], pr.feature_names,
+                     FitSettings(return_sign="negative"))
+    q = build_queue(ids, answers + mine, "alice", mode="online", seed=3, query="structure", query_data=data,
+                    query_batch=4)
+    assert [p.source for p in q] == ["replay"] * 6 + ["query"] * 4
+    answered = {(min(a, b), max(a, b)) for a, b, _ in answers + mine}
+    assert not {p.key for p in q if p.source == "query"} & answered
+    again = build_queue(ids, answers + mine, "alice", mode="online", seed=3, query="structure", query_data=data,
+                        query_batch=4)
+    assert again == q
+    capped = build_queue(ids, answers + mine, "alice", mode="all", seed=3, query="disagreement", query_data=data,
+                         budget=4 + 8)
+    assert [p.source for p in capped] == ["all"] * 6 + ["query"] * 2
+    with pytest.raises(ValueError, match="needs query_data"):
+        build_queue(ids, answers, "alice", query="structure")

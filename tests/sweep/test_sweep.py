@@ -473,3 +473,27 @@ def test_tiny_sweep_with_calibrated_oracle_noise(tiny, capsys):
         assert store.config["train"]["beta"] == 0.0
     result = agg.sweep_report(root / "noisy")
     assert result["varied"] == ["error_rate"]
+
+
+def test_sweep_varies_query_and_the_study_spec_expands_as_planned():
+    from jetx.errors import JetxError
+    from jetx.trainer.loop.query import STRATEGIES
+
+    spec = parse_spec({"sweep": {"name": "q", "tasks": ["chase"], "models": ["tree"], "seeds": 1, "mode": "grid"},
+                       "vary": {"query": ["random", "structure"], "prefs": [250, 1000]}})
+    names = sorted(p.name for p in spec.plans())
+    assert names == ["chase-tree-s0", "chase-tree-s0-prefs250", "chase-tree-s0-querystructure",
+                     "chase-tree-s0-querystructure-prefs250"]
+    assert {p.config().query for p in spec.plans()} == {"random", "structure"}
+    with pytest.raises(JetxError, match="unknown query strategy"):
+        parse_spec({"sweep": {"name": "q", "tasks": ["chase"], "models": ["tree"], "seeds": 1},
+                    "vary": {"query": ["best"]}})
+    study = load_spec(Path(__file__).resolve().parents[2] / "sweeps" / "query.toml")
+    plans = study.plans()
+    cells = {(p.task, p.config().query, p.config().prefs) for p in plans}
+    assert {t for t, _, _ in cells} == {"chase", "follow"}
+    for task in ("chase", "follow"):
+        assert (task, "random", 1000) in cells
+        for s in STRATEGIES[1:]:
+            assert {(task, s, 250), (task, s, 1000)} <= cells
+    assert len(study.seeds) >= 5 and all(p.config().episodes == 200 for p in plans)

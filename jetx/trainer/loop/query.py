@@ -19,22 +19,22 @@ preferences, N trajectories, n pairs asked for):
   units of its spread over members. Looks at the preferences and the trees' predicted returns of every
   trajectory (including ones nobody compared). Costs `MEMBERS` tree fits (about 5 x 0.2-0.4 s at the
   paper's scale, 200 trajectories and 1000 preferences) plus O(M x MEMBERS).
-* ``structure``: looks at the current tree's structure and the preference graph. Each trajectory is
-  described by its timesteps in every leaf and in a band on either side of every split threshold (the
-  `BAND` share of the split node's timesteps nearest the threshold on that side); a preference tells the
-  fit about the leaf rewards and threshold positions along the difference of its two trajectories'
-  counts. Pairs are scored by the expected information of their answer about those quantities under a
-  Bradley-Terry model of the tree's returns, w (z^T A^-1 z), with z the pair's count difference,
-  A = lambda I + sum over answered preferences of w_k z_k z_k^T, and w = p (1 - p) the answer's
-  Bernoulli variance at the tree's predicted P(a preferred to b) (temperature fitted to the answers).
-  So a pair scores high when it contrasts a leaf whose reward rests on few contrasting preferences (a
-  fragile leaf), or the two sides of a threshold that few preferences pin down, and when the tree cannot
-  confidently predict its answer. Pairs that join two components of the preference graph (a trajectory
-  in no preference counts as a component of its own) come first: without such a preference the return
-  estimates of the two components have no common scale. Pairs are picked one at a time, updating A
-  (Sherman-Morrison) and the components after each, so one batch does not ask the same thing twice.
-  Costs one tree fit when the caller has no current tree (the online loop and labelling sessions pass
-  theirs), plus O(M C + C^3 + n M C) for C leaves and bands (C <= 3 x leaves).
+* ``structure``: looks at the current tree, its leaves and thresholds, and at the preference graph.
+  First, pairs that join two components of the graph (a trajectory in no preference counts as a component
+  of its own): without a preference between two components their return estimates have no common scale.
+  Then the pairs the tree can tell apart least: its Bradley-Terry probability that a is preferred (its
+  predicted returns, with the temperature that best explains the answers so far) nearest 1/2, i.e. the
+  largest answer variance w = p (1 - p); an answer either way then moves the tree (a leaf reward, a
+  threshold, or a split it lacks). Among pairs equally uncertain to within `TIE_BREAK` of w, the one whose
+  answer says most about the leaf rewards and threshold positions that few answers have pinned down: each
+  trajectory is described by its timesteps in every leaf and in a band on either side of every threshold
+  (the `BAND` share of the split node's timesteps nearest the threshold on that side), and a pair with
+  count difference z scores z^T A^-1 z, A = lambda I + sum over answered preferences of w_k z_k z_k^T (high
+  for a pair contrasting a fragile leaf or a loose threshold). The score is w + TIE_BREAK v / (1 + v) for
+  that v. Pairs are picked one at a time, updating the components and A (Sherman-Morrison) after each, so a
+  batch does not ask the same thing twice. Costs one tree fit when the caller has no current tree (the
+  online loop and labelling sessions pass theirs), plus O(M C + C^3 + n M C) for C leaves and bands
+  (C <= 3 x leaves).
 
 Until some preference is strict (none answered yet, or ties only) no tree can be fitted, and the two
 model-based strategies ask `coverage` pairs instead: pairs of trajectories no preference has compared,
@@ -60,6 +60,7 @@ from jetx.errors import JetxError
 MEMBERS = 5  # bootstrap trees of `disagreement`
 BAND = 0.1  # `structure`: share of a split node's timesteps, on each side, that make a threshold band
 RIDGE = 1.0  # `structure`: lambda of A = lambda I + ..., in squared timestep counts
+TIE_BREAK = 0.01  # `structure`: weight of the leaf-and-threshold information beside the answer variance
 
 
 @dataclass(frozen=True)
@@ -457,11 +458,12 @@ def _component_labels(n: int, ra: np.ndarray, rb: np.ndarray) -> np.ndarray:
 
 
 class StructurePairs:
-    """Pairs that inform the tree's fragile leaves and loose thresholds, joining graph components first."""
+    """Pairs joining graph components, then those the tree tells apart least, then fragile leaves and loose
+    thresholds (see the module docstring)."""
 
     name = "structure"
-    summary = ("the current tree's leaves and threshold bands, and the preference graph's components; expected "
-               "information of each answer; one tree fit (if none given) + O(M C + C^3 + n M C) per query")
+    summary = ("the preference graph's components, then the pairs the current tree can tell apart least, then its "
+               "least-contrasted leaves and thresholds; one tree fit (if none given) + O(M C + C^3 + n M C)")
 
     def select(self, data: QueryData, candidates: np.ndarray, n: int, rng: np.random.Generator) -> list[Query]:
         if data.n_strict == 0:
@@ -473,7 +475,7 @@ class StructurePairs:
         Z, ids = cols.Z, cols.ids
         ret_ids, rets = _returns_lookup(tree, data)
         G = rets[np.searchsorted(ret_ids, ids)]
-        # answered preferences (between trajectories in X): their information under the tree's BT model
+        # answered preferences (between trajectories in X): their weights under the tree's Bradley-Terry model
         known = np.isin(data.a, ids) & np.isin(data.b, ids)
         ra, rb = np.searchsorted(ids, data.a[known]), np.searchsorted(ids, data.b[known])
         dG_ans = G[ra] - G[rb]
@@ -482,7 +484,8 @@ class StructurePairs:
         A = RIDGE * np.eye(Z.shape[1]) + (Za * _bernoulli_var(dG_ans / beta)[:, None]).T @ Za
         ca, cb = np.searchsorted(ids, candidates[:, 0]), np.searchsorted(ids, candidates[:, 1])
         Zc = Z[ca] - Z[cb]  # [M, C]
-        w = _bernoulli_var((G[ca] - G[cb]) / beta)
+        logit = (G[ca] - G[cb]) / beta
+        w = _bernoulli_var(logit)  # answer variance: 1/4 when the tree cannot tell the pair apart
         V = Zc @ np.linalg.inv(A)  # row m: A^-1 z_m (A is symmetric)
         var = np.einsum("mc,mc->m", V, Zc)
         label = _component_labels(len(ids), ra, rb)
@@ -495,14 +498,15 @@ class StructurePairs:
             bridge = label[ca] != label[cb]
             ok = avail & (uses[ca] < cap) & (uses[cb] < cap)
             idx = perm[(ok if ok.any() else avail)[perm]]
-            info = w[idx] * np.maximum(var[idx], 0.0)
-            k = int(idx[np.lexsort((-info, ~bridge[idx]))[0]])
+            v = np.maximum(var[idx], 0.0)
+            score = w[idx] + TIE_BREAK * v / (1.0 + v)
+            k = int(idx[np.lexsort((-score, ~bridge[idx]))[0]])
             x, y = int(candidates[k, 0]), int(candidates[k, 1])
             sizes = np.bincount(label)
             why = self._reason(x, y, bool(bridge[k]), int(sizes[label[ca[k]]]), int(sizes[label[cb[k]]]),
-                               Zc[k], V[k], cols.labels, float(var[k]), float(G[ca[k]] - G[cb[k]]) / beta)
-            inf_k = float(w[k] * max(var[k], 0.0))
-            out.append(Query(x, y, float(bridge[k]) + inf_k / (1.0 + inf_k), why))
+                               Zc[k], V[k], cols.labels, float(var[k]), float(logit[k]))
+            v_k = max(float(var[k]), 0.0)
+            out.append(Query(x, y, float(bridge[k]) + float(w[k]) + TIE_BREAK * v_k / (1.0 + v_k), why))
             avail[k] = False
             uses[ca[k]] += 1
             uses[cb[k]] += 1
@@ -525,12 +529,12 @@ class StructurePairs:
         parts = []
         if bridge:
             parts.append(f"joins two components of the preference graph, {comp(x, size_x)} and {comp(y, size_y)}")
+        parts.append(f"the tree gives P({x} preferred) {1.0 / (1.0 + math.exp(-_clip(logit))):.2f}")
         share = z * v
         if len(share) and var > 0:
             j = int(np.argmax(share))
-            parts.append(f"contrasts {labels[j]} ({z[j]:+.0f} timesteps, {share[j] / var:.0%} of the pair's "
-                         "uncertainty)")
-        parts.append(f"the tree gives P({x} preferred) {1.0 / (1.0 + math.exp(-_clip(logit))):.2f}")
+            parts.append(f"contrasts {labels[j]} ({z[j]:+.0f} timesteps, {share[j] / var:.0%} of what the answers "
+                         "leave open about the pair)")
         return "; ".join(parts)
 
 

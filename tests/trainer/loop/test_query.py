@@ -1,26 +1,19 @@
-"""Pair selection (`jetx.trainer.loop.query`): the strategies, the loop with `--query`, `jetx query`.
+"""Pair selection (`jetx.trainer.loop.query`): the strategies, and the online loop with `--query`.
 
 Strategies are checked on small synthetic problems (random-walk features, the hidden reward
--100 [alt < 50] - |dist - 20|), the loop on cheap real runs, `jetx query` through the CLI with files.
+-100 [alt < 50] - |dist - 20|) and hand-made trees, the loop on cheap real runs.
 """
 
 from __future__ import annotations
 
-import csv
-import io
-import tomllib
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-from jetx.cli import main
 from jetx.errors import JetxError
 from jetx.trainer.loop.query import (
     STRATEGIES, FitSettings, QueryData, candidate_pairs, partner_candidates, select_pairs, tree_columns,
 )
 from jetx.trainer.reward.synth import synthetic_problem
-from jetx.trainer.reward.tabular import write_rows
 from jetx.trainer.reward.tree import RewardTree
 
 from cheap_loop import CHEAP
@@ -75,7 +68,7 @@ def test_asking_for_more_than_remain_returns_every_remaining_pair(strategy):
 
 def test_random_is_the_loops_draw_and_bad_names_fail():
     pr = problem()
-    data = data_of(pr)
+    data = data_of(pr, 0)  # the loop's new trajectory is in no answer yet, so no candidate drops out
     for t, k in ((1, 1), (7, 3), (23, 5)):
         got = select_pairs("random", data, k, np.random.default_rng(t), candidates=partner_candidates(t, t))
         assert [q.b for q in got] == np.random.default_rng(t).choice(t, size=k, replace=False).tolist()
@@ -194,7 +187,7 @@ def test_loop_with_query_random_asks_exactly_the_papers_pairs(cache_dir, tmp_pat
         done += k
 
 
-def test_loop_with_an_active_query_keeps_the_loops_contract(cache_dir, tmp_path, capsys):
+def test_loop_with_an_active_query_keeps_the_loops_contract(cache_dir, tmp_path):
     from jetx.trainer.loop.online import TrainConfig, _prefs_after, resume, train
     from jetx.trainer.loop.runs import content_digest
     from jetx.trainer.loop.store import RunStore
@@ -220,131 +213,3 @@ def test_loop_with_an_active_query_keeps_the_loops_contract(cache_dir, tmp_path,
     assert len(prefs) == _prefs_after(cfg, 5)
     assert np.all(prefs.a == prefs.episode - 1) and np.all(prefs.b < prefs.a)
     assert len({frozenset(x) for x in zip(prefs.a.tolist(), prefs.b.tolist())}) == len(prefs)
-    code, _, err = cli(["train", "--query", "best", "--run", str(tmp_path / "x"), "--episodes", "3"], capsys)
-    lines = err.strip().splitlines()
-    assert code == 2 and len(lines) == 1 and "unknown query strategy 'best'" in lines[0]
-
-
-def test_sweep_varies_query_and_the_study_spec_expands_as_planned():
-    from jetx.sweep.spec import load_spec, parse_spec
-
-    spec = parse_spec({"sweep": {"name": "q", "tasks": ["chase"], "models": ["tree"], "seeds": 1, "mode": "grid"},
-                       "vary": {"query": ["random", "structure"], "prefs": [250, 1000]}})
-    names = sorted(p.name for p in spec.plans())
-    assert names == ["chase-tree-s0", "chase-tree-s0-prefs250", "chase-tree-s0-querystructure",
-                     "chase-tree-s0-querystructure-prefs250"]
-    assert {p.config().query for p in spec.plans()} == {"random", "structure"}
-    with pytest.raises(JetxError, match="unknown query strategy"):
-        parse_spec({"sweep": {"name": "q", "tasks": ["chase"], "models": ["tree"], "seeds": 1},
-                    "vary": {"query": ["best"]}})
-    study = load_spec(Path(__file__).resolve().parents[1] / "sweeps" / "query.toml")
-    plans = study.plans()
-    cells = {(p.task, p.config().query, p.config().prefs) for p in plans}
-    assert {t for t, _, _ in cells} == {"chase", "follow"}
-    for task in ("chase", "follow"):
-        assert (task, "random", 1000) in cells
-        for s in STRATEGIES[1:]:
-            assert {(task, s, 250), (task, s, 1000)} <= cells
-    assert len(study.seeds) >= 5 and all(p.config().episodes == 200 for p in plans)
-
-
-# -- jetx query -----------------------------------------------------------------------------------------
-
-
-def write_problem(tmp_path: Path, pr) -> Path:
-    lengths = np.bincount(pr.traj)
-    cols = {"traj": pr.traj, "t": np.concatenate([np.arange(n) for n in lengths])}
-    cols.update({n: pr.X[:, j] for j, n in enumerate(pr.feature_names)})
-    path = tmp_path / "t.csv"
-    write_rows(cols, path)
-    return path
-
-
-def cli(argv: list[str], capsys) -> tuple[int, str, str]:
-    """Run the CLI in-process: (exit code, stdout, stderr)."""
-    try:
-        main(argv)
-        code = 0
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
-def read_pairs(text: str) -> list[dict[str, str]]:
-    return list(csv.DictReader(io.StringIO(text)))
-
-
-@pytest.mark.parametrize("strategy", STRATEGIES)
-def test_jetx_query_round_trips_with_jetx_fit(tmp_path, capsys, strategy):
-    pr = problem(n_traj=20, n_prefs=0)
-    tpath = write_problem(tmp_path, pr)
-    ret = np.bincount(pr.traj, weights=pr.true_reward)
-    ppath = tmp_path / "p.csv"
-    ppath.write_text("")  # an empty file: the first round
-    answered: list[tuple[int, int, float]] = []
-    for round_ in range(3):
-        out = tmp_path / f"pairs{round_}.csv"
-        code, printed, err = cli(["query", "--trajectories", str(tpath), "--preferences", str(ppath), "--n", "8",
-                                  "--strategy", strategy, "--out", str(out), "--sign", "negative"], capsys)
-        rows = read_pairs(printed)
-        assert code == 0 and read_pairs(out.read_text()) == rows and len(rows) == 8 and all(r["why"] for r in rows)
-        assert "8 pairs by" in err
-        got = [(int(r["a"]), int(r["b"])) for r in rows]
-        assert not {(min(x), max(x)) for x in got} & {(min(a, b), max(a, b)) for a, b, _ in answered}
-        # the expert fills in p, and the answers are appended to the preferences file
-        answered += [(a, b, 1.0 if ret[a] > ret[b] else 0.0 if ret[a] < ret[b] else 0.5) for a, b in got]
-        write_rows({"a": np.array([x[0] for x in answered]), "b": np.array([x[1] for x in answered]),
-                    "p": np.array([x[2] for x in answered])}, ppath)
-        code, printed, _ = cli(["fit", "--trajectories", str(tpath), "--preferences", str(ppath), "--out",
-                                str(tmp_path / "tree.json"), "--sign", "negative"], capsys)
-        assert code == 0 and "reward tree" in printed
-    assert len({(min(a, b), max(a, b)) for a, b, _ in answered}) == 24
-    # no preferences file at all is a first round too, and the same seed gives the same pairs
-    args = ["query", "--trajectories", str(tpath), "--n", "3", "--strategy", strategy, "--seed", "4"]
-    first = cli(args, capsys)
-    assert cli(args, capsys)[1] == first[1] and len(read_pairs(first[1])) == 3
-
-
-@pytest.mark.parametrize("args, message", [
-    (["--strategy", "best"], "unknown query strategy 'best'"),
-    (["--n", "0"], "--n must be a positive integer"),
-    (["--n", "-3"], "--n must be a positive integer"),
-    (["--preferences", "BAD"], "trajectory 99 is not in"),
-])
-def test_jetx_query_bad_input_is_one_line_exit_2(tmp_path, capsys, args, message):
-    pr = problem(n_traj=10, n_prefs=5)
-    tpath = write_problem(tmp_path, pr)
-    bad = tmp_path / "bad.csv"
-    bad.write_text("a,b,p\n1,2,1\n99,3,0\n")
-    args = [str(bad) if x == "BAD" else x for x in args]
-    code, _, err = cli(["query", "--trajectories", str(tpath), *args], capsys)
-    lines = err.strip().splitlines()
-    assert code == 2 and len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0]
-
-
-# -- labelling sessions ---------------------------------------------------------------------------------
-
-
-def test_label_queue_asks_the_strategys_pairs_after_the_replayed_ones():
-    from jetx.label.queue import build_queue
-
-    pr = problem()
-    ids = np.unique(pr.traj).tolist()
-    answers = [(int(a), int(b), "oracle") for a, b in zip(pr.a[:6], pr.b[:6])]
-    mine = [(int(a), int(b), "alice") for a, b in zip(pr.a[6:10], pr.b[6:10])]
-    data = QueryData(pr.X, pr.traj, pr.a[6:10], pr.b[6:10], pr.p[6:10], pr.feature_names,
-                     FitSettings(return_sign="negative"))
-    q = build_queue(ids, answers + mine, "alice", mode="online", seed=3, query="structure", query_data=data,
-                    query_batch=4)
-    assert [p.source for p in q] == ["replay"] * 6 + ["query"] * 4
-    answered = {(min(a, b), max(a, b)) for a, b, _ in answers + mine}
-    assert not {p.key for p in q if p.source == "query"} & answered
-    again = build_queue(ids, answers + mine, "alice", mode="online", seed=3, query="structure", query_data=data,
-                        query_batch=4)
-    assert again == q
-    capped = build_queue(ids, answers + mine, "alice", mode="all", seed=3, query="disagreement", query_data=data,
-                         budget=4 + 8)
-    assert [p.source for p in capped] == ["all"] * 6 + ["query"] * 2
-    with pytest.raises(ValueError, match="needs query_data"):
-        build_queue(ids, answers, "alice", query="structure")

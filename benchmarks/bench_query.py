@@ -15,9 +15,10 @@ given the tree fitted after the previous round, as the online loop gives its cur
 (hidden reward -100 [alt < 50] - |dist - 20|), 200 training and 100 test trajectories per seed, with no
 simulator and no pool to build.
 
-The second part, ``--speed``, times one `jetx query` of 10 pairs at the paper's scale (200 trajectories,
-1000 answered preferences, from CSV files, the whole command) per strategy, with a tree fit of the same
-data timed in the same process as the yardstick.
+The second part times one `jetx query` of 10 pairs at the paper's scale (200 trajectories, 1000 answered
+preferences of the synthetic problem, from CSV files) per strategy: in this process after a warm-up (wall
+and CPU seconds, with one tree fit of the same data as the yardstick) and as a fresh `python -m jetx.cli
+query` process, the way a user runs it (imports and numba's start-up included; the child's CPU seconds).
 
     python benchmarks/bench_query.py --tasks chase,follow --seeds 5        # the study (pools from heldout.py)
     python benchmarks/bench_query.py --data synthetic --seeds 2 --budgets 50,100,200
@@ -33,7 +34,9 @@ import json
 import math
 import os
 import platform
+import resource
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -182,6 +185,8 @@ def speed(repeats: int) -> dict[str, Any]:
     from jetx.trainer.reward.tabular import write_rows
 
     pr = synthetic_problem(seed=0)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(Path(__file__).resolve().parents[1]),
+                                                       os.environ.get("PYTHONPATH", "")]))
     with tempfile.TemporaryDirectory() as tmp:
         tpath, ppath = Path(tmp) / "t.csv", Path(tmp) / "p.csv"
         cols = {"traj": pr.traj, "t": np.concatenate([np.arange(n) for n in np.bincount(pr.traj)])}
@@ -207,10 +212,24 @@ def speed(repeats: int) -> dict[str, Any]:
                     query_command(tpath, ppath, n=10, strategy=s, seed=r, return_sign="negative")
                 walls.append(time.perf_counter() - w0)
                 cpus.append(time.process_time() - c0)
+            # the command as a user runs it: a fresh process (imports and numba's start-up included)
+            pw, pc = [], []
+            for r in range(repeats):
+                before = resource.getrusage(resource.RUSAGE_CHILDREN)
+                w0 = time.perf_counter()
+                subprocess.run([sys.executable, "-m", "jetx.cli", "query", "--trajectories", str(tpath),
+                                "--preferences", str(ppath), "--n", "10", "--strategy", s, "--seed", str(r),
+                                "--sign", "negative"], check=True, capture_output=True, env=env)
+                pw.append(time.perf_counter() - w0)
+                after = resource.getrusage(resource.RUSAGE_CHILDREN)
+                pc.append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
             out[s] = {"wall_s": statistics.median(walls), "cpu_s": statistics.median(cpus), "max_wall_s": max(walls),
-                      "cpu_vs_tree_fit": statistics.median(cpus) / out["tree_fit"]["cpu_s"]}
-            print(f"jetx query --n 10 --strategy {s}: median {out[s]['wall_s']:.2f} s wall, "
-                  f"{out[s]['cpu_s']:.2f} s CPU ({out[s]['cpu_vs_tree_fit']:.1f} x one tree fit's CPU)", flush=True)
+                      "cpu_vs_tree_fit": statistics.median(cpus) / out["tree_fit"]["cpu_s"],
+                      "process_wall_s": statistics.median(pw), "process_cpu_s": statistics.median(pc)}
+            print(f"jetx query --n 10 --strategy {s}: in-process median {out[s]['wall_s']:.2f} s wall, "
+                  f"{out[s]['cpu_s']:.2f} s CPU ({out[s]['cpu_vs_tree_fit']:.1f} x one tree fit's CPU); "
+                  f"as a fresh process {out[s]['process_wall_s']:.2f} s wall, {out[s]['process_cpu_s']:.2f} s CPU",
+                  flush=True)
     return out
 
 

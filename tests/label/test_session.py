@@ -108,6 +108,25 @@ def test_answers_skip_undo_and_restart_from_python(sample_run, tmp_path):
         assert app.current is None and "budget reached" in app.status_text
 
 
+def test_an_active_query_fills_the_queue_after_each_answer(tmp_path, capsys):
+    run = tmp_path / "active"
+    make_sample_run(run, "chase", n_trajectories=8, seed=5)
+    answered = []
+    with LabelSession(run, ["alice"], port=0, poll_s=0.2, query="structure") as session:
+        app = session.apps["alice"]
+        for choice in ("A", "B", "A", "A", "B", "A"):
+            pair = app.current
+            assert pair.source == "query" and pair.key not in answered
+            assert 1 <= len(app._queue) <= 5  # the strategy's next batch, recomputed after every answer
+            answered.append(pair.key)
+            app.answer(choice)
+    with RunStore.open(run) as store:
+        prefs = store.preferences("alice")
+    assert [pair_key(a, b) for a, b in zip(prefs.a, prefs.b)] == answered
+    assert "unknown query strategy" in run_cli_error(["label", str(run), "--annotator", "a", "--query", "best"],
+                                                     capsys)
+
+
 def test_drawing_helpers(sample_run):
     with RunStore.open(sample_run) as store:
         a, b = (traj_view(store.trajectory(i), i) for i in (0, 1))

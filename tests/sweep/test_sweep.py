@@ -86,7 +86,8 @@ def test_one_at_a_time_expansion_shares_the_base_point(tmp_path):
     assert all(p.config().torch_threads == 1 for p in plans)
 
 
-@pytest.mark.parametrize("name, runs", [("table1", 90), ("sensitivity", 480), ("tiny", 8), ("land-mini", 18)])
+@pytest.mark.parametrize("name, runs", [("table1", 90), ("sensitivity", 480), ("tiny", 8), ("land-mini", 18),
+                                       ("query", 60), ("query-mini", 12)])
 def test_shipped_specs_expand_to_the_papers_studies(name, runs, capsys):
     path = Path(__file__).resolve().parents[2] / "sweeps" / f"{name}.toml"
     spec = load_spec(path)
@@ -312,6 +313,25 @@ def test_sensitivity_medians_and_nn_minus_tree_gap_by_hand(tmp_path):
     assert Path(result["paths"]["sensitivity_md"]).read_text().count("(base)") == 2
 
 
+def test_grid_cells_of_two_varied_settings_by_hand(tmp_path):
+    _manifest(tmp_path, {"episodes": 20, "prefs": 100}, {"query": ["random", "structure"], "prefs": [50, 100]})
+    table = {("random", 100): (0.1, 0.3), ("random", 50): (0.5, 0.7), ("structure", 50): (0.2, 0.4, 0.0),
+             ("structure", 100): (None,)}  # never evaluated: no cell
+    for (query, prefs), orrs in table.items():
+        for seed, orr in enumerate(orrs):
+            _hand_run(tmp_path, "chase", "tree", seed, orr, tau=0.5, **{"query": query, "prefs": prefs})
+    data = agg.load_sweep(tmp_path)
+    cells = agg.grid_cells(data)
+    got = [(c.point["query"], c.point["prefs"], c.orr.n, c.orr.median, c.orr.minimum) for c in cells]
+    assert data.varied == ["prefs", "query"]  # the reports' setting order: the paper's studies first
+    assert got == [("random", 50, 2, pytest.approx(0.6), 0.5), ("structure", 50, 3, pytest.approx(0.2), 0.0),
+                   ("random", 100, 2, pytest.approx(0.2), 0.1)]
+    md = agg.grid_markdown(cells, data)
+    assert "| chase | Tree (0-1) | 50 | structure | 3 | .200 [.100, .300] | .000 | .500 |" in md
+    paths = agg.write_tables(data, tmp_path)
+    assert paths["grid_md"].read_text().endswith(md) and "50,structure,3,0.2" in paths["grid_csv"].read_text()
+
+
 def test_sensitivity_leaves_out_runs_still_in_flight(tmp_path):
     """A noisy run in flight has no recorded target error rate yet: it must not become a row of its own."""
     _manifest(tmp_path, {"episodes": 20, "prefs": 100, "error_rate": 0.0}, {"error_rate": [0.3]})
@@ -454,3 +474,27 @@ def test_tiny_sweep_with_calibrated_oracle_noise(tiny, capsys):
         assert store.config["train"]["beta"] == 0.0
     result = agg.sweep_report(root / "noisy")
     assert result["varied"] == ["error_rate"]
+
+
+def test_sweep_varies_query_and_the_study_spec_expands_as_planned():
+    from jetx.errors import JetxError
+    from jetx.trainer.loop.query import STRATEGIES
+
+    spec = parse_spec({"sweep": {"name": "q", "tasks": ["chase"], "models": ["tree"], "seeds": 1, "mode": "grid"},
+                       "vary": {"query": ["random", "structure"], "prefs": [250, 1000]}})
+    names = sorted(p.name for p in spec.plans())
+    assert names == ["chase-tree-s0", "chase-tree-s0-prefs250", "chase-tree-s0-querystructure",
+                     "chase-tree-s0-querystructure-prefs250"]
+    assert {p.config().query for p in spec.plans()} == {"random", "structure"}
+    with pytest.raises(JetxError, match="unknown query strategy"):
+        parse_spec({"sweep": {"name": "q", "tasks": ["chase"], "models": ["tree"], "seeds": 1},
+                    "vary": {"query": ["best"]}})
+    study = load_spec(Path(__file__).resolve().parents[2] / "sweeps" / "query.toml")
+    plans = study.plans()
+    cells = {(p.task, p.config().query, p.config().prefs) for p in plans}
+    assert {t for t, _, _ in cells} == {"chase", "follow"}
+    for task in ("chase", "follow"):
+        assert (task, "random", 1000) in cells
+        for s in STRATEGIES[1:]:
+            assert {(task, s, 250), (task, s, 1000)} <= cells
+    assert len(study.seeds) >= 5 and all(p.config().episodes == 200 for p in plans)

@@ -3,7 +3,8 @@
 Usage: python benchmarks/bench_planner.py [--task chase] [--threads 1] [--decisions 200] [--propagation ts1]
 
 One decision = 10 CEM iterations x 20 candidates x horizon 10 through the dynamics ensemble, with the
-features of every predicted transition and the reward model on them (planner.py). Measured for the task's
+features of every predicted transition and the reward model on them (planner.py), and on Land the
+predicted termination (imagined steps after passing the touchdown point score zero). Measured for the task's
 oracle reward and for a 20-leaf reward tree (built from flat arrays: random splits on the 30 features at
 quantiles of real features, so its depth and lookups are like a fitted tree's). The planning path is timed
 end to end; a second, instrumented pass times the dynamics (`DynamicsEnsemble.rollout`), features
@@ -35,6 +36,7 @@ from jetx.trainer.flight.features import FEATURE_NAMES, features, trajectory_fea
 from jetx.trainer.pets.planner import PlannerConfig  # noqa: E402
 from jetx.trainer.reward.models import OracleReward  # noqa: E402
 from jetx.trainer.reward.tree import RewardTree  # noqa: E402
+from jetx.trainer.flight.tasks import success_termination  # noqa: E402
 
 
 def start_states(task: str, n: int) -> np.ndarray:
@@ -104,10 +106,12 @@ class TimedDynamics:
         return self.rollout.seconds + self.step.seconds + self.step_all.seconds
 
 
-def bench(dyn: DynamicsEnsemble, reward_model, states: np.ndarray, decisions: int, cfg: PlannerConfig) -> dict:
+def bench(dyn: DynamicsEnsemble, reward_model, states: np.ndarray, decisions: int, cfg: PlannerConfig,
+          task: str) -> dict:
     """Median-free throughput over `decisions` decisions cycling through `states`, then the shares."""
     threads = torch.get_num_threads()
-    agent = PetsAgent(dyn, reward_model, np.random.default_rng(0), cfg, threads=threads)
+    term = success_termination(task)  # as make_policy builds the agents (Land: imagined rollouts end)
+    agent = PetsAgent(dyn, reward_model, np.random.default_rng(0), cfg, threads=threads, termination=term)
     for s in states[:5]:  # warm-up: first calls allocate and fold weights
         agent.act(s)
     t0, c0 = time.perf_counter(), time.process_time()
@@ -120,7 +124,8 @@ def bench(dyn: DynamicsEnsemble, reward_model, states: np.ndarray, decisions: in
     tdyn = TimedDynamics(dyn)
     tfeat = Timed(trajectory_features)
     tpred = Timed(reward_model.predict)
-    agent2 = PetsAgent(tdyn, reward_model, np.random.default_rng(0), cfg, threads=threads)  # type: ignore[arg-type]
+    agent2 = PetsAgent(tdyn, reward_model, np.random.default_rng(0), cfg, threads=threads,  # type: ignore[arg-type]
+                       termination=term)
     agent2.objective.trajectory_reward_fn = lambda traj: tpred(tfeat(traj, 0))  # the agent's path, timed
     n2 = max(20, decisions // 2)
     t1 = time.perf_counter()
@@ -166,8 +171,8 @@ def main() -> None:
     tree = random_tree(feats, 20, np.random.default_rng(0))
 
     load_before = os.getloadavg()[0]
-    res_oracle = bench(dyn, OracleReward(args.task), states, args.decisions, cfg)
-    res_tree = bench(dyn, tree, states, args.decisions, cfg)
+    res_oracle = bench(dyn, OracleReward(args.task), states, args.decisions, cfg, args.task)
+    res_tree = bench(dyn, tree, states, args.decisions, cfg, args.task)
     load_after = os.getloadavg()[0]
     print(f"1-min load average {load_before:.1f} before, {load_after:.1f} after ({os.cpu_count()} CPUs): "
           "other processes slow these figures down")

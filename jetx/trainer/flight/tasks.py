@@ -46,7 +46,9 @@ Termination (StepResult.end_reason, also Trajectory.end_reason)
     'time_limit' (truncated) after max_steps; 'passed_touchdown' (Land, terminated); and, from the
     simulator, 'ground_contact', 'hard_landing', 'overspeed', 'departed', 'diverged' (terminated; see
     jetx.trainer.flight.sim). A step that ends in ground contact is shorter than 1 s (the FDM stops at the frame
-    of contact); RJ's state is then taken at the same time (to 0.1 s).
+    of contact); RJ's state is then taken at the same time (to 0.1 s). A task's success termination is a
+    function of (state, next_state) in SUCCESS_TERMINATIONS (Land: `passed_touchdown`), batched on numpy
+    or torch, so the PETS planner ends imagined rollouts with the same definition the simulator uses.
 
 Failures are absorbing (`fly_episode`)
     Every oracle reward is a penalty, so an episode cut short by a crash would collect fewer penalties
@@ -62,11 +64,12 @@ from __future__ import annotations
 import math
 import threading
 from dataclasses import dataclass, field, fields
-from typing import Any, Optional
+from typing import Any, Callable, Optional
 
 import numpy as np
 
 from jetx.errors import JetxError
+from jetx.trainer.arrays import Array
 from jetx.trainer.flight.task_names import check_task
 from jetx.trainer.flight.oracles import CHASE_SAFE_ALT
 from jetx.trainer.flight.policies import Policy
@@ -80,7 +83,8 @@ from jetx.trainer.flight.reference_jet import RJ_SUBSTEPS, chase_reference, stat
 from jetx.trainer.flight.trajectory import Trajectory
 from jetx.trainer.flight.units import LENGTH_UNIT_M
 
-__all__ = ["MAX_STEPS", "TaskEpisode", "StepResult", "fly_episode", "FAILURE_REASONS", "check_seed", "TASK_SETUPS"]
+__all__ = ["MAX_STEPS", "TaskEpisode", "StepResult", "fly_episode", "FAILURE_REASONS", "check_seed", "TASK_SETUPS",
+           "SUCCESS_TERMINATIONS", "success_termination", "passed_touchdown", "runway_progress"]
 
 MAX_STEPS: dict[str, int] = {"follow": 20, "chase": 20, "land": 25}
 END_REASONS: tuple[str, ...] = (
@@ -227,6 +231,45 @@ def prefill_trim_table(task: str) -> int:
 
 
 # ----------------------------------------------------------------------------------------------------
+# Success terminations: functions of (state, next_state), numpy or batched torch
+
+
+def runway_progress(state: Array) -> Array:
+    """How far EJ is past RJ along the runway axis: [..., 37] -> [...], numpy or torch as given.
+
+    (EJ - RJ) horizontal position dotted with RJ's forward axis' horizontal part: metres times the
+    cosine of RJ's pitch (5 deg on Land), so its sign is exact and its size within 0.4% of metres.
+    """
+    return (state[..., 0] - state[..., 19]) * state[..., 31] + (state[..., 1] - state[..., 20]) * state[..., 32]
+
+
+def passed_touchdown(state: Array, next_state: Array) -> Array:
+    """Land's success termination: the transition ends past the touchdown point along the runway axis.
+
+    [..., 37] x 2 -> bool [...] (numpy or torch as given). Only `next_state` decides (the episode
+    ends at the first step whose state has `runway_progress` >= 0); `state` is part of the signature
+    every termination shares.
+    """
+    return runway_progress(next_state) >= 0.0
+
+
+# task -> its success termination (None: the task has none; Follow and Chase end only at the time
+# limit). The simulator (`TaskEpisode.step`) and the planner's imagined rollouts
+# (jetx.trainer.pets.planner.ModelObjective) both use these. Failures (ground contact, overspeed,
+# departure, ...) are JSBSim events, not functions of the state, and stay absorbing (`fly_episode`).
+SUCCESS_TERMINATIONS: dict[str, Optional[Callable[[Array, Array], Array]]] = {
+    "follow": None,
+    "chase": None,
+    "land": passed_touchdown,
+}
+
+
+def success_termination(task: str) -> Optional[Callable[[Array, Array], Array]]:
+    """The success termination of `task` as a function of (state, next_state), or None if it has none."""
+    return SUCCESS_TERMINATIONS[check_task(task)]
+
+
+# ----------------------------------------------------------------------------------------------------
 # Episodes
 
 
@@ -306,11 +349,9 @@ class TaskEpisode:
         self.t += 1
         state = np.concatenate([res.state, self._rj[sub]])
         reason = res.event
-        if reason is None and self.task == "land":
-            # Past the touchdown point along the runway axis (RJ's horizontal forward direction).
-            rel = state[0:3] - state[19:22]
-            if rel[0] * state[31] + rel[1] * state[32] >= 0.0:
-                reason = "passed_touchdown"
+        success = SUCCESS_TERMINATIONS[self.task]
+        if reason is None and success is not None and success(self.state, state):
+            reason = success.__name__  # the end reason is the termination's name ('passed_touchdown')
         terminated = reason is not None
         truncated = not terminated and self.t >= self.max_steps
         if truncated:

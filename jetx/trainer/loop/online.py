@@ -89,9 +89,13 @@ class TrainConfig:
         alpha: tree size penalty per leaf on the fractional 0-1 loss (section "Experiments and Results":
             the paper's alpha = 5e-3 was on its code's [0, 2] loss scale, i.e. 2.5e-3 here).
         max_leaves: tree size limit L_max (same section: 100).
-        return_sign: common sign of the tree's normalised return estimates g; None picks the authors'
-            choice per task: 'negative' for Land (whose rewards are all negative and whose episodes end
-            early at touchdown, so the sign decides whether ending early looks good), 'positive' else.
+        return_sign: common sign of the tree's normalised return estimates g and of the NN's normalised
+            outputs; None picks the authors' choice per task: 'negative' for Land (whose rewards are all
+            negative and whose episodes end early at touchdown, so the sign decides whether ending early
+            looks good), 'positive' else.
+        nn_inputs: the NN's input scaling, `jetx.trainer.reward.nn.NNConfig.input_scaling`: 'raw' (the
+            authors'), 'running' (standardised on all data so far, at every update) or 'frozen'
+            (standardised on the first update's data); docs/training.md has the measurement.
         planner_horizon, planner_iterations, planner_candidates, planner_elites: PETS CEM settings
             (section "Model-based RL Algorithm": H = 10, 10 iterations, 20 candidates, 5 elites). Tests and
             quick looks may lower them; the reference data and `jetx eval` then use the same settings.
@@ -121,6 +125,7 @@ class TrainConfig:
     alpha: float = 2.5e-3
     max_leaves: int = 100
     return_sign: str | None = None
+    nn_inputs: str = "raw"
     planner_horizon: int = 10
     planner_iterations: int = 10
     planner_candidates: int = 20
@@ -158,6 +163,8 @@ class TrainConfig:
             raise JetxError(f"--max-leaves must be >= 1, got {self.max_leaves}")
         if self.return_sign not in (None, "positive", "negative"):
             raise JetxError(f"return_sign must be 'positive', 'negative' or None, got {self.return_sign!r}")
+        if self.nn_inputs not in ("raw", "running", "frozen"):
+            raise JetxError(f"nn_inputs must be 'raw', 'running' or 'frozen', got {self.nn_inputs!r}")
         for name in ("planner_horizon", "planner_iterations", "planner_candidates", "planner_elites",
                      "reference_rollouts", "torch_threads"):
             if int(getattr(self, name)) < 1:
@@ -252,9 +259,10 @@ def initial_model(cfg: TrainConfig) -> Any:
 
         return RewardTree.single_leaf(FEATURE_NAMES, 0.0)
     if cfg.model == "nn":
-        from jetx.trainer.reward.nn import NNRewardModel
+        from jetx.trainer.reward.nn import NNConfig, NNRewardModel
 
-        return NNRewardModel(FEATURE_NAMES, seed=cfg.seed)
+        return NNRewardModel(FEATURE_NAMES, seed=cfg.seed, config=NNConfig(input_scaling=cfg.nn_inputs),
+                             output_sign=cfg.tree_return_sign)
     from jetx.trainer.reward.models import OracleReward
 
     return OracleReward(cfg.task)

@@ -7,13 +7,15 @@ candidates' predicted transitions (s_h, s_{h+1}) go through `jetx.trainer.flight
 model's ``predict`` on torch tensors, batched over candidates and horizon steps (paper eq.
 pets_action_sequence_eval). The first action is executed, and the agent re-plans at the next step.
 
-Policies by name are built by `jetx.trainer.pets.policies.make_policy`.
+Policies by name are built by `jetx.trainer.pets.policies.make_policy`. They end imagined rollouts at the task's
+success termination (Land: passing the touchdown point; `jetx.trainer.flight.tasks.success_termination`),
+as the authors' planner did.
 """
 
 from __future__ import annotations
 
 from functools import lru_cache
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import torch
@@ -35,6 +37,9 @@ class PetsAgent:
             from equally seeded generators plan identically.
         config: planner settings (default: the paper's).
         name: the policy name recorded in trajectories.
+        termination: the task's success termination (state, next_state) -> bool, batched on torch
+            (`jetx.trainer.flight.tasks.success_termination`); every imagined step after a flagged one
+            scores zero. None: imagined rollouts never end (Follow and Chase have no termination).
         threads: torch intra-op threads while planning, set process-wide with `torch.set_num_threads`
             when the agent acts (None: leave torch's setting alone). 1 is the default because the
             planner's matmuls are tiny (20 rows): on 2 cores one thread is as fast as two on an idle
@@ -54,6 +59,7 @@ class PetsAgent:
         config: PlannerConfig | None = None,
         name: str = "pets",
         threads: int | None = 1,
+        termination: Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None = None,
     ) -> None:
         names = list(getattr(reward_model, "feature_names", FEATURE_NAMES))
         if names != list(FEATURE_NAMES):
@@ -69,7 +75,8 @@ class PetsAgent:
         self.generator = torch.Generator().manual_seed(int(rng.integers(0, 2**63 - 1)))
         self.planner = CEMPlanner(self.config, ACTION_DIM, self.generator)
         self.objective = ModelObjective(
-            dynamics, self._reward, self.config, self.generator, trajectory_reward_fn=self._trajectory_reward
+            dynamics, self._reward, self.config, self.generator, trajectory_reward_fn=self._trajectory_reward,
+            termination_fn=termination,
         )
         dynamics.eval()
         self.last_info: PlanInfo | None = None

@@ -22,6 +22,13 @@ Propagation of candidates through the ensemble (``PlannerConfig.propagation``):
 Probabilistic members propagate their mean unless ``sample_dynamics`` is set (then each step adds Gaussian
 noise from the member's predicted variance).
 
+Predicted termination (``ModelObjective(termination_fn=...)``, as the authors' model rollout): when the
+task's success termination (`jetx.trainer.flight.tasks.SUCCESS_TERMINATIONS`; Land: passing the touchdown
+point along the runway) flags an imagined transition, that step's reward still counts and every later
+imagined step of that candidate scores zero, so states past the end of the episode are never scored.
+Failures are not terminations in planning: a flown failure is absorbing (its last transition repeats
+to the step limit), so the imagined steps after a predicted failure keep their rewards.
+
 Non-finite predictions (a diverging model, NaN/inf states, rewards or returns) give the candidate a return
 of -inf: it is never an elite. An iteration whose candidates are all non-finite leaves the sampling
 distribution unchanged; if the final iteration has no finite candidate the planner returns the first action
@@ -242,6 +249,10 @@ class ModelObjective:
     With a dynamics model that has ``rollout(state, actions, member, generator)`` (`DynamicsEnsemble`)
     the horizon is predicted by it (one buffer, the first layer's action part up front); otherwise by
     H calls of ``step`` / ``step_all``.
+
+    ``termination_fn(states [H, ..., 37], next_states [H, ..., 37]) -> bool [H, ...]``, if given, is the
+    task's success termination: the reward of every imagined step after the first flagged one is zero
+    (the flagged step itself counts).
     """
 
     def __init__(
@@ -251,10 +262,12 @@ class ModelObjective:
         config: PlannerConfig,
         generator: torch.Generator,
         trajectory_reward_fn: Callable[[Tensor], Tensor] | None = None,
+        termination_fn: Callable[[Tensor, Tensor], Tensor] | None = None,
     ) -> None:
         self.dynamics = dynamics
         self.reward_fn = reward_fn
         self.trajectory_reward_fn = trajectory_reward_fn
+        self.termination_fn = termination_fn
         self.config = config
         self.generator = generator
         self.state: Tensor | None = None
@@ -306,6 +319,8 @@ class ModelObjective:
         else:
             tm = traj.movedim(0, -2)
             r = self.reward_fn(tm[..., :-1, :], tm[..., 1:, :]).movedim(-1, 0)
+        if self.termination_fn is not None:
+            r = r.masked_fill(_after_termination(self.termination_fn(traj[:-1], traj[1:])), 0.0)
         if self._discounts is not None:
             r = r * self._discounts.view(-1, *(1,) * (r.dim() - 1))
         ret = r.sum(0)
@@ -316,3 +331,10 @@ class ModelObjective:
         if member is None:
             ret = ret.mean(0)  # expectation over members; one diverged member makes the candidate NaN
         return ret
+
+
+def _after_termination(term: Tensor) -> Tensor:
+    """Imagined steps that come after a flagged one: bool [H, ...] -> bool [H, ...] (step 0 never)."""
+    after = term.cumsum(0).gt(0).roll(1, 0)  # flagged at or before h, moved to h + 1
+    after[0] = False
+    return after

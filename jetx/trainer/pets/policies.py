@@ -5,6 +5,9 @@
 * ``oracle``: PETS on the task's true oracle reward (`jetx.trainer.reward.models.OracleReward`);
 * ``learnt``: PETS on a given reward model (a reward tree, the NN baseline, ...).
 
+Both PETS policies end imagined rollouts at the task's success termination (Land: passing the touchdown
+point; `jetx.trainer.flight.tasks.success_termination`), as the authors' planner did.
+
 The PETS agent (and so torch) is imported only when a PETS policy is asked for, so plain random flights
 never import torch.
 """
@@ -50,9 +53,10 @@ def make_policy(
         raise JetxError(f"unknown policy {name!r}; policies are: {', '.join(POLICIES)}")
     if name == "learnt" and reward_model is None:
         raise JetxError("policy 'learnt' needs a reward model (a reward tree or NN)")
+    from jetx.trainer.flight.tasks import success_termination
     from jetx.trainer.pets.agent import PetsAgent, pretrained_dynamics
     from jetx.trainer.reward.models import OracleReward
 
     model = OracleReward(task) if name == "oracle" else reward_model
     dyn = dynamics if dynamics is not None else pretrained_dynamics(task)
-    return PetsAgent(dyn, model, rng, config, name=name)
+    return PetsAgent(dyn, model, rng, config, name=name, termination=success_termination(task))

@@ -11,13 +11,29 @@ Architecture and training follow the paper exactly where it speaks:
   to b), averaged over the minibatch (the Bradley-Terry temperature is absorbed into the reward scale);
 * never reset: the same network and the same Adam moments carry over from update to update.
 
-Input normalisation (the paper is silent): features come in very different units (lengths in oracle units
-of tens to hundreds, angles in radians, thrust in kN), so inputs are standardised per feature,
-``(x - mean) / std``. The mean and std are measured once, on all features of the trajectories available at
-the first update that has preferences, and then frozen (stored with the weights), so the function the
-network computes never shifts under it between updates; features that were constant then get std 1.
-Before that first training update the network is untrained and sees raw features (the first episode's
-agent plans on this arbitrary reward, which makes its flight an exploratory one, as with a one-leaf tree).
+Inputs (``NNConfig.input_scaling``; the paper is silent, the authors fed raw features): ``"raw"`` feeds
+the features as they are; ``"running"`` standardises each feature, ``(x - mean) / std``, with the mean
+and std of all transitions available at that update, recomputed at every update; ``"frozen"`` measures
+them once, at the first update that has preferences, and keeps them (jetx's earlier choice: on the
+first two flights the std came out 1.2-2.6x too small, and later ``g_force`` reached |z| of 30-45).
+Features that are constant get std 1. docs/training.md gives the measurement behind the default.
+
+Output normalisation (``NNConfig.output_norm``, the authors' code): after every update the network's
+per-transition outputs r over all transitions so far are shifted to a common sign and divided by their
+standard deviation, ``(r - min r) / std r`` (``output_sign="positive"``) or ``(r - max r) / std r``
+(``"negative"``, Land's, whose oracle rewards are all negative and whose episodes end early at
+touchdown), and `predict` returns that. It keeps the planner's elite weights ``exp(0.5 dR)`` on the same
+scale as a reward tree's (whose return estimates are normalised the same way); training continues on
+the raw network. A positive rescale keeps every pairwise preference prediction; the common-sign shift
+keeps those between trajectories of equal length (every Follow and Chase pair: failures are padded to
+the step limit) and moves those between different lengths (Land's) in favour of the shorter one under
+negative rewards, the longer one under positive ones.
+
+Training cost: each minibatch gathers the transitions of the trajectories it touches, once per
+trajectory however many of its preferences name it, with no padding; the repeats of an absorbing
+failure's last transition (`jetx.trainer.flight.tasks.fly_episode`) go through the network once, with
+their count as a weight. The segment sums give the returns. Same function and gradients as a plain
+per-preference sum, ~2-4x less arithmetic (benchmarks/bench_nn.py, docs/training.md).
 
 Determinism: the initial weights come from ``seed`` alone (forked torch RNG, global state untouched); the
 minibatches come from the numpy generator passed to `update`. With the same thread count the same inputs
@@ -31,6 +47,7 @@ third of the size: ~0.56 MB of float32 weights), which is how the run store keep
 from __future__ import annotations
 
 import io
+import math
 from dataclasses import asdict, dataclass
 from typing import Any, Sequence
 
@@ -42,7 +59,9 @@ from jetx.errors import JetxError
 from jetx.trainer.arrays import Array, is_torch
 
 FORMAT = "jetx.nn_reward"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: input_scaling, output normalisation; version-1 files load as 'frozen', unnormalised
+INPUT_SCALINGS = ("raw", "running", "frozen")
+OUTPUT_SIGNS = ("positive", "negative")
 
 
 @dataclass(frozen=True)
@@ -56,6 +75,8 @@ class NNConfig:
         lr: Adam learning rate (paper: 3e-4).
         minibatches: gradient steps per update, M (paper: 100).
         batch_size: preferences per minibatch, B (paper: 32).
+        input_scaling: 'raw', 'running' or 'frozen' (module docstring; the authors: raw).
+        output_norm: shift and scale the outputs after every update (module docstring; the authors: on).
     """
 
     hidden: int = 256
@@ -64,6 +85,8 @@ class NNConfig:
     lr: float = 3e-4
     minibatches: int = 100
     batch_size: int = 32
+    input_scaling: str = "raw"
+    output_norm: bool = True
 
     def __post_init__(self) -> None:
         for name in ("hidden", "layers", "minibatches", "batch_size"):
@@ -71,6 +94,9 @@ class NNConfig:
                 raise JetxError(f"NN reward model: {name} must be >= 1 (got {getattr(self, name)})")
         if not self.lr > 0:
             raise JetxError(f"NN reward model: lr must be > 0 (got {self.lr})")
+        if self.input_scaling not in INPUT_SCALINGS:
+            raise JetxError(f"NN reward model: input_scaling must be one of {', '.join(INPUT_SCALINGS)}, "
+                            f"got {self.input_scaling!r}")
 
 
 class NNRewardModel:
@@ -83,12 +109,23 @@ class NNRewardModel:
         feature_names: the F feature names, in input column order.
         seed: seed of the initial weights.
         config: hyperparameters (defaults: the paper's).
+        output_sign: 'positive' or 'negative', the common sign of the normalised outputs.
+
+    Attributes:
+        mean, std: input scaling [F] (0 and 1 for raw inputs).
+        out_shift, out_scale: `predict` returns (raw output - out_shift) / out_scale (0 and 1 until the
+            first update with preferences, or without output normalisation).
     """
 
-    def __init__(self, feature_names: Sequence[str], seed: int = 0, config: NNConfig | None = None) -> None:
+    def __init__(self, feature_names: Sequence[str], seed: int = 0, config: NNConfig | None = None,
+                 output_sign: str = "positive") -> None:
         self.feature_names = list(feature_names)
         self.config = config or NNConfig()
         self.seed = int(seed)
+        if output_sign not in OUTPUT_SIGNS:
+            raise JetxError(f"NN reward model: output_sign must be one of {', '.join(OUTPUT_SIGNS)}, "
+                            f"got {output_sign!r}")
+        self.output_sign = output_sign
         n_in = len(self.feature_names)
         if n_in == 0:
             raise JetxError("NN reward model needs at least one feature")
@@ -103,16 +140,30 @@ class NNRewardModel:
             self.net = nn.Sequential(*mods)
         self.mean = torch.zeros(n_in)
         self.std = torch.ones(n_in)
-        self.normalised = False  # becomes True (and mean/std frozen) at the first training update
+        self.normalised = False  # True once an update has set mean/std ('running', 'frozen')
+        self.out_shift = 0.0
+        self.out_scale = 1.0
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=self.config.lr)
         self.n_updates = 0  # training updates done (updates without preferences do not count)
         self.n_steps = 0  # gradient steps done
 
     # -- prediction ----------------------------------------------------------------------------------
 
+    def _scale_inputs(self, x: Tensor) -> Tensor:
+        return x if self.config.input_scaling == "raw" else (x - self.mean) / self.std
+
     def _forward(self, x: Tensor) -> Tensor:
-        """Rewards [...] of float32 features [..., F]."""
-        return self.net((x - self.mean) / self.std).squeeze(-1)
+        """Normalised rewards [...] of float32 features [..., F] (what `predict` returns)."""
+        r = self.net(self._scale_inputs(x)).squeeze(-1)
+        if self.out_shift != 0.0 or self.out_scale != 1.0:
+            r = (r - self.out_shift) / self.out_scale
+        return r
+
+    def raw_predict(self, feats: np.ndarray) -> np.ndarray:
+        """The network's own outputs (before output normalisation), float64 [...] of features [..., F]."""
+        x = torch.from_numpy(np.asarray(feats, dtype=np.float32))
+        with torch.no_grad():
+            return self.net(self._scale_inputs(x)).squeeze(-1).numpy().astype(np.float64)
 
     def predict(self, feats: Array) -> Array:
         """Per-transition rewards: [..., F] -> [...] (numpy -> float64 numpy, torch -> torch of its dtype)."""
@@ -142,7 +193,8 @@ class NNRewardModel:
         self, X: np.ndarray, traj: np.ndarray, a: np.ndarray, b: np.ndarray, p: np.ndarray,
         rng: np.random.Generator,
     ) -> dict[str, Any]:
-        """One update: M Adam steps on minibatches of B preferences (no-op without preferences).
+        """One update: M Adam steps on minibatches of B preferences (no-op without preferences), then the
+        output normalisation.
 
         Args:
             X, traj: features [n, F] and trajectory ids [n] of all trajectories (the architecture contract).
@@ -150,22 +202,21 @@ class NNRewardModel:
             rng: source of the minibatch draws.
 
         Returns:
-            {'loss_nll_first', 'loss_nll_last': mean minibatch NLL of the first and last step (nats),
-             'steps': gradient steps taken}.
+            {'loss_nll_first', 'loss_nll_last': mean minibatch NLL of the first and last step (nats, on
+             the raw outputs), 'steps': gradient steps taken, 'rows': transitions through the network
+             over all steps, 'rows_with_repeats': the same counting every absorbing repeat,
+             'rows_per_step_max': the largest minibatch, 'out_shift', 'out_scale'}.
         """
         a = np.asarray(a, dtype=np.int64)
         b = np.asarray(b, dtype=np.int64)
         p = np.asarray(p, dtype=np.float64)
         n_prefs = a.shape[0]
         if n_prefs == 0:
-            return {"loss_nll_first": None, "loss_nll_last": None, "steps": 0}
-        X = np.asarray(X, dtype=np.float32)
+            return {"loss_nll_first": None, "loss_nll_last": None, "steps": 0, "rows": 0}
+        X = np.ascontiguousarray(X, dtype=np.float32)
         traj = np.asarray(traj, dtype=np.int64)
         if X.ndim != 2 or X.shape[1] != len(self.feature_names) or traj.shape != (X.shape[0],):
             raise JetxError(f"NN reward model: X must be [n, {len(self.feature_names)}] with traj [n]")
-        if not self.normalised:
-            self._freeze_normalisation(X)
-        # Trajectories as a padded [n_traj, T_max, F] block with a mask, so a minibatch is one gather.
         ids, starts, lengths = _segments(traj)
         pos = {int(t): k for k, t in enumerate(ids)}
         try:
@@ -173,41 +224,60 @@ class NNRewardModel:
             ib = np.array([pos[int(t)] for t in b], dtype=np.int64)
         except KeyError as exc:
             raise JetxError(f"NN reward model: a preference names trajectory {exc.args[0]}, which has no features")
-        t_max = int(lengths.max())
-        padded = np.zeros((ids.shape[0], t_max, X.shape[1]), dtype=np.float32)
-        mask = np.zeros((ids.shape[0], t_max), dtype=np.float32)
-        for k, (s, n) in enumerate(zip(starts, lengths)):
-            padded[k, :n] = X[s:s + n]
-            mask[k, :n] = 1.0
-        padded_t, mask_t = torch.from_numpy(padded), torch.from_numpy(mask)
-        ia_t, ib_t, p_t = torch.from_numpy(ia), torch.from_numpy(ib), torch.from_numpy(p.astype(np.float32))
+        scaling = self.config.input_scaling
+        if scaling == "running" or (scaling == "frozen" and not self.normalised):
+            self._set_input_scaling(X)
+        X_t = self._scale_inputs(torch.from_numpy(X))
+        kept, weight = _absorbing_tails(X, starts, lengths)
+        weight_t = torch.from_numpy(weight)
+        p_t = torch.from_numpy(p.astype(np.float32))
         bs = min(self.config.batch_size, n_prefs)
-        losses = []
+        losses, rows_total, rows_all, rows_max = [], 0, 0, 0
         self.net.train()
         for _ in range(self.config.minibatches):
-            idx = torch.from_numpy(rng.choice(n_prefs, size=bs, replace=False))
-            # Only the trajectories this minibatch touches go through the network.
-            used, inv = torch.unique(torch.cat([ia_t[idx], ib_t[idx]]), return_inverse=True)
-            r = self._forward(padded_t[used]) * mask_t[used]
-            g = r.sum(-1)
-            logits = g[inv[:bs]] - g[inv[bs:]]
-            loss = nn.functional.binary_cross_entropy_with_logits(logits, p_t[idx])
+            idx = rng.choice(n_prefs, size=bs, replace=False)
+            # Each trajectory the minibatch touches goes through the network once, without padding.
+            used, inv = np.unique(np.concatenate([ia[idx], ib[idx]]), return_inverse=True)
+            rows, seg = _rows_of(starts[used], kept[used])
+            rows_t, seg_t = torch.from_numpy(rows), torch.from_numpy(seg)
+            r = self.net(X_t.index_select(0, rows_t)).squeeze(-1) * weight_t.index_select(0, rows_t)
+            g = torch.zeros(used.shape[0], dtype=r.dtype).index_add(0, seg_t, r)
+            inv_t = torch.from_numpy(inv)
+            logits = g.index_select(0, inv_t[:bs]) - g.index_select(0, inv_t[bs:])
+            loss = nn.functional.binary_cross_entropy_with_logits(logits, p_t[torch.from_numpy(idx)])
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             self.optimizer.step()
             losses.append(float(loss.detach()))
+            rows_total += rows.shape[0]
+            rows_all += int(lengths[used].sum())
+            rows_max = max(rows_max, rows.shape[0])
         self.net.eval()
         self.n_updates += 1
         self.n_steps += self.config.minibatches
-        return {"loss_nll_first": losses[0], "loss_nll_last": losses[-1], "steps": self.config.minibatches}
+        if self.config.output_norm:
+            with torch.no_grad():
+                self._set_output_scaling(self.net(X_t).squeeze(-1))
+        return {"loss_nll_first": losses[0], "loss_nll_last": losses[-1], "steps": self.config.minibatches,
+                "rows": rows_total, "rows_with_repeats": rows_all, "rows_per_step_max": rows_max,
+                "out_shift": self.out_shift,
+                "out_scale": self.out_scale}
 
-    def _freeze_normalisation(self, X: np.ndarray) -> None:
+    def _set_input_scaling(self, X: np.ndarray) -> None:
         mean = X.mean(axis=0, dtype=np.float64)
         std = X.std(axis=0, dtype=np.float64)
         std = np.where(std > 1e-6 * (1.0 + np.abs(mean)), std, 1.0)  # constant features: leave the scale
         self.mean = torch.from_numpy(mean.astype(np.float32))
         self.std = torch.from_numpy(std.astype(np.float32))
         self.normalised = True
+
+    def _set_output_scaling(self, r: Tensor) -> None:
+        """Shift and scale of the raw outputs `r` [n] over all transitions (module docstring)."""
+        r64 = r.double()
+        shift = float(r64.min() if self.output_sign == "positive" else r64.max())
+        scale = float(r64.std(correction=0))
+        self.out_shift = shift
+        self.out_scale = scale if math.isfinite(scale) and scale > 1e-12 else 1.0
 
     # -- (de)serialisation ---------------------------------------------------------------------------
 
@@ -216,6 +286,7 @@ class NNRewardModel:
         payload: dict[str, Any] = {
             "format": FORMAT, "version": FORMAT_VERSION, "feature_names": list(self.feature_names),
             "config": asdict(self.config), "seed": self.seed, "normalised": self.normalised,
+            "output_sign": self.output_sign, "out_shift": self.out_shift, "out_scale": self.out_scale,
             "mean": self.mean.clone(), "std": self.std.clone(), "state_dict": self.net.state_dict(),
             "n_updates": self.n_updates, "n_steps": self.n_steps,
             "optimizer": self.optimizer.state_dict() if optimizer else None,
@@ -238,11 +309,17 @@ class NNRewardModel:
                 f"{source}: NN reward model format version {payload['version']} is newer than this jetx "
                 f"supports ({FORMAT_VERSION}); upgrade jetx"
             )
-        model = cls(payload["feature_names"], seed=payload["seed"], config=NNConfig(**payload["config"]))
+        config = dict(payload["config"])
+        if int(payload.get("version", 1)) < 2:  # standardised once, outputs never rescaled
+            config.update(input_scaling="frozen", output_norm=False)
+        model = cls(payload["feature_names"], seed=payload["seed"], config=NNConfig(**config),
+                    output_sign=payload.get("output_sign", "positive"))
         model.net.load_state_dict(payload["state_dict"])
         model.net.eval()
         model.mean, model.std = payload["mean"], payload["std"]
         model.normalised = bool(payload["normalised"])
+        model.out_shift = float(payload.get("out_shift", 0.0))
+        model.out_scale = float(payload.get("out_scale", 1.0))
         model.n_updates, model.n_steps = int(payload["n_updates"]), int(payload["n_steps"])
         if payload.get("optimizer") is not None:
             model.optimizer.load_state_dict(payload["optimizer"])
@@ -260,3 +337,26 @@ def _segments(traj: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if np.unique(ids).shape[0] != ids.shape[0]:
         raise JetxError("NN reward model: rows of one trajectory must be contiguous")
     return ids, starts, lengths
+
+
+def _absorbing_tails(X: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows to evaluate per trajectory and a weight per row [n]: a trajectory whose last c rows are equal
+    (an absorbing failure's padding) keeps its first length - c + 1 rows, the last of them weighing c."""
+    kept = lengths.copy()
+    weight = np.ones(X.shape[0], dtype=np.float32)
+    last = X[starts + lengths - 1]
+    for k, (s, n) in enumerate(zip(starts, lengths)):
+        same = np.all(X[s:s + n] == last[k], axis=1)
+        c = n - int(np.flatnonzero(~same)[-1]) - 1 if not same.all() else n
+        if c > 1:
+            kept[k] = n - c + 1
+            weight[s + n - c] = c
+    return kept, weight
+
+
+def _rows_of(starts: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Row indices of blocks (start, count), concatenated, and each row's block number."""
+    total = int(counts.sum())
+    seg = np.repeat(np.arange(counts.shape[0]), counts)
+    offsets = np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
+    return starts[seg] + offsets, seg

@@ -589,3 +589,85 @@ def test_predicted_states_are_clamped_to_the_training_range(trained_tiny, tmp_pa
     torch.save(payload, path)
     old = load_dynamics("chase", path)
     assert torch.isinf(old.state_high).all()
+
+
+# --- predicted termination ---------------------------------------------------------------------------
+
+
+class _RunwayDynamics:
+    """EJ flies 100 m per step along the runway (+y, RJ at the origin facing +y); state[2] counts steps."""
+
+    n_members = 2
+
+    def step(self, states, actions, member, generator=None):
+        nxt = states.clone()
+        nxt[..., 1] += 100.0
+        nxt[..., 2] += 1.0
+        return nxt
+
+    def step_all(self, states, actions, generator=None):
+        return self.step(states, actions, 0)
+
+
+def _runway_start() -> torch.Tensor:
+    s = torch.zeros(STATE_DIM)
+    s[1] = -350.0  # 350 m short of the touchdown point: s_4 (after step 3) is the first past it
+    s[RJ_FWD] = torch.tensor([0.0, 1.0, 0.0])
+    return s
+
+
+@pytest.mark.parametrize("propagation", ["ts1", "all"])
+def test_a_candidate_that_passes_the_touchdown_point_scores_only_up_to_that_step(propagation):
+    from jetx.trainer.flight.tasks import passed_touchdown, success_termination
+
+    def reward(s, s1):  # 2^h for imagined step h, so the return names the steps that counted
+        return torch.pow(2.0, s[..., 2])
+
+    cfg = PlannerConfig(propagation=propagation)
+    seqs = torch.zeros(5, cfg.horizon, 4)
+    masked = ModelObjective(_RunwayDynamics(), reward, cfg, torch.Generator().manual_seed(0),
+                            termination_fn=success_termination("land"))
+    plain = ModelObjective(_RunwayDynamics(), reward, cfg, torch.Generator().manual_seed(0))
+    for obj in (masked, plain):
+        obj.set_state(_runway_start())
+    with torch.inference_mode():
+        assert torch.equal(masked(seqs, 0), torch.full((5,), 1.0 + 2 + 4 + 8))  # steps 0-3
+        assert torch.equal(plain(seqs, 0), torch.full((5,), 2.0**10 - 1))  # all 10 steps
+    traj = plain.rollout(seqs, 0)[0]
+    flags = passed_touchdown(traj[:-1], traj[1:])
+    assert flags.tolist() == [False] * 3 + [True] * 7
+    assert success_termination("chase") is None and success_termination("follow") is None
+
+
+def test_the_simulator_and_the_planner_share_lands_termination():
+    """passed_touchdown on numpy (the simulator's path) and torch (the planner's) agree, and the flown
+    Land episode ends at the first state it flags."""
+    from jetx.trainer.flight.policies import RandomPolicy
+    from jetx.trainer.flight.tasks import fly_episode, passed_touchdown, runway_progress
+
+    rng = np.random.default_rng(0)
+    s = _plausible_states(rng, 64)
+    s1 = _plausible_states(rng, 64)
+    s1[:, 1] = rng.normal(size=64) * 30.0
+    s1[:, 20] = 0.0
+    flags = passed_touchdown(s, s1)
+    assert flags.dtype == np.bool_ and 0 < flags.sum() < 64
+    assert passed_touchdown(torch.from_numpy(s), torch.from_numpy(s1)).numpy().tolist() == flags.tolist()
+    tr = None
+    for seed in range(40):
+        tr = fly_episode("land", RandomPolicy(np.random.default_rng(seed)), seed)
+        if tr.end_reason == "passed_touchdown":
+            break
+    assert tr is not None and tr.end_reason == "passed_touchdown"
+    flown = passed_touchdown(tr.states[:-1], tr.states[1:])
+    assert flown[-1] and not flown[:-1].any() and runway_progress(tr.states[-1]) >= 0
+
+
+def test_make_policy_gives_land_agents_the_touchdown_termination(trained_tiny):
+    from jetx.trainer.flight.tasks import passed_touchdown
+    from jetx.trainer.pets.policies import make_policy
+
+    model = trained_tiny[0]
+    land = make_policy("oracle", "land", np.random.default_rng(0), dynamics=model)
+    chase = make_policy("oracle", "chase", np.random.default_rng(0), dynamics=model)
+    assert land.objective.termination_fn is passed_touchdown and chase.objective.termination_fn is None

@@ -28,10 +28,11 @@ def problem(seed=0, n_traj=60, T=10, n_prefs=300):
     return X, traj, a, b, p, r, G
 
 
-def test_learns_a_known_reward_from_preferences():
+@pytest.mark.parametrize("scaling", ["running", "frozen"])
+def test_learns_a_known_reward_from_preferences(scaling):
     torch.set_num_threads(1)
     X, traj, a, b, p, r, G = problem()
-    model = NNRewardModel(NAMES, seed=0, config=NNConfig(hidden=64))
+    model = NNRewardModel(NAMES, seed=0, config=NNConfig(hidden=64, input_scaling=scaling))
     rng = np.random.default_rng(0)
     first = model.update(X, traj, a, b, p, rng)
     for _ in range(9):
@@ -84,11 +85,12 @@ def test_bytes_round_trip_continues_training_identically():
     assert not np.array_equal(light.predict(X), model.predict(X))
 
 
-def test_seeded_init_normalisation_frozen_and_no_prefs_is_a_no_op():
+def test_seeded_init_frozen_input_scaling_and_no_prefs_is_a_no_op():
     X, traj, a, b, p, *_ = problem(seed=2, n_traj=10, n_prefs=30)
-    m1 = NNRewardModel(NAMES, seed=5, config=NNConfig(hidden=16, minibatches=2))
-    m2 = NNRewardModel(NAMES, seed=5, config=NNConfig(hidden=16, minibatches=2))
-    m3 = NNRewardModel(NAMES, seed=6, config=NNConfig(hidden=16, minibatches=2))
+    cfg = NNConfig(hidden=16, minibatches=2, input_scaling="frozen")
+    m1 = NNRewardModel(NAMES, seed=5, config=cfg)
+    m2 = NNRewardModel(NAMES, seed=5, config=cfg)
+    m3 = NNRewardModel(NAMES, seed=6, config=cfg)
     np.testing.assert_array_equal(m1.predict(X), m2.predict(X))
     assert not np.array_equal(m1.predict(X), m3.predict(X))
     before = m1.predict(X)
@@ -105,3 +107,102 @@ def test_seeded_init_normalisation_frozen_and_no_prefs_is_a_no_op():
 def test_garbage_bytes_are_a_one_line_error():
     with pytest.raises(JetxError, match="not a saved NN reward model"):
         NNRewardModel.from_bytes(b"definitely not torch", source="x.bin")
+
+
+def test_input_scalings_raw_and_running():
+    X, traj, a, b, p, *_ = problem(seed=4, n_traj=10, n_prefs=30)
+    raw = NNRewardModel(NAMES, seed=5, config=NNConfig(hidden=16, minibatches=2, input_scaling="raw"))
+    raw.update(X, traj, a, b, p, np.random.default_rng(0))
+    assert not raw.normalised and torch.equal(raw.mean, torch.zeros(F)) and torch.equal(raw.std, torch.ones(F))
+    run = NNRewardModel(NAMES, seed=5, config=NNConfig(hidden=16, minibatches=2, input_scaling="running"))
+    run.update(X, traj, a, b, p, np.random.default_rng(0))
+    np.testing.assert_allclose(run.mean.numpy(), X.mean(0), rtol=1e-5, atol=1e-5)
+    run.update(X * 3.0, traj, a, b, p, np.random.default_rng(0))  # all data so far, at every update
+    np.testing.assert_allclose(run.std.numpy(), 3.0 * X.std(0), rtol=1e-5)
+    with pytest.raises(JetxError, match="input_scaling"):
+        NNConfig(input_scaling="whitened")
+
+
+def _equal_length_problem(T=10, n_traj=30, seed=0):
+    X, traj, a, b, p, *_ = problem(seed=seed, n_traj=n_traj, T=T, n_prefs=120)
+    # some trajectories end in an absorbing failure: their last transition repeats to the step limit
+    for k in range(0, n_traj, 4):
+        rows = np.flatnonzero(traj == np.unique(traj)[k])
+        X[rows[4:]] = X[rows[3]]
+    return X, traj, a, b, p
+
+
+@pytest.mark.parametrize("sign", ["positive", "negative"])
+def test_output_normalisation_keeps_every_pairwise_preference_prediction(sign):
+    """The per-update shift to a common sign and division by the std leave the predicted preferred side
+    of every pair (equal lengths: a shift per step cancels), rescale the predicted return differences by
+    one positive factor, and give outputs of one sign with unit std over the data."""
+    torch.set_num_threads(1)
+    X, traj, a, b, p = _equal_length_problem()
+    model = NNRewardModel(NAMES, seed=2, config=NNConfig(hidden=32, minibatches=20, input_scaling="running"),
+                          output_sign=sign)
+    for k in range(3):
+        model.update(X, traj, a, b, p, np.random.default_rng(k))
+    raw, norm = model.raw_predict(X), model.predict(X)
+    ids = np.unique(traj)
+    G_raw = np.array([raw[traj == i].sum() for i in ids])
+    G = np.array([norm[traj == i].sum() for i in ids])
+    i, j = np.triu_indices(ids.shape[0], k=1)
+    d_raw, d = G_raw[i] - G_raw[j], G[i] - G[j]
+    assert np.array_equal(np.sign(d), np.sign(d_raw)) and np.count_nonzero(d_raw) == d_raw.size
+    np.testing.assert_allclose(d * model.out_scale, d_raw, rtol=1e-4, atol=1e-4 * np.abs(d_raw).max())
+    assert (norm >= -1e-6).all() if sign == "positive" else (norm <= 1e-6).all()
+    assert norm.std() == pytest.approx(1.0, rel=1e-4) and model.out_scale != 1.0
+    # ... and it survives serialisation
+    copy = NNRewardModel.from_bytes(model.to_bytes(optimizer=False))
+    np.testing.assert_array_equal(copy.predict(X), norm)
+
+
+def test_output_shift_favours_the_shorter_trajectory_under_negative_rewards():
+    """Between trajectories of different lengths (Land's early touchdowns) the common-sign shift is not a
+    no-op: with every reward <= 0 a shorter trajectory gains by it, as with the oracle's rewards."""
+    X, traj, a, b, p, *_ = problem(seed=3, n_traj=12, T=10, n_prefs=40)
+    model = NNRewardModel(NAMES, seed=1, config=NNConfig(hidden=16, minibatches=5), output_sign="negative")
+    model.update(X, traj, a, b, p, np.random.default_rng(0))
+    short = model.predict(X[:4]).sum() - model.raw_predict(X[:4]).sum() / model.out_scale
+    long = model.predict(X[:8]).sum() - model.raw_predict(X[:8]).sum() / model.out_scale
+    assert long < short < 0 and short == pytest.approx(-4 * model.out_shift / model.out_scale, rel=1e-4)
+
+
+def test_absorbing_repeats_go_through_the_network_once_with_the_same_gradient():
+    """Minibatch returns from each trajectory's rows once (repeats weighted) give the loss and gradients
+    of summing every row of every preference's two trajectories."""
+    torch.set_num_threads(1)
+    X, traj, a, b, p = _equal_length_problem(n_traj=12)
+    cfg = NNConfig(hidden=16, minibatches=1, batch_size=len(a), input_scaling="raw", output_norm=False)
+    model = NNRewardModel(NAMES, seed=0, config=cfg)
+    info = model.update(X, traj, a, b, p, np.random.default_rng(0))  # one step; its gradients stay
+    assert info["rows"] < info["rows_with_repeats"] == X.shape[0]
+    # the same step by the plain definition, from the same start
+    ref = NNRewardModel(NAMES, seed=0, config=cfg)
+    ids = {int(t): np.flatnonzero(traj == t) for t in np.unique(traj)}
+    Xt = torch.from_numpy(X.astype(np.float32))
+    G = {t: ref.net(Xt[rows]).sum() for t, rows in ids.items()}
+    logits = torch.stack([G[int(i)] - G[int(j)] for i, j in zip(a, b)])
+    loss = torch.nn.functional.binary_cross_entropy_with_logits(logits, torch.from_numpy(p.astype(np.float32)))
+    assert loss.item() == pytest.approx(info["loss_nll_first"], rel=1e-5)
+    loss.backward()
+    for w, w_ref in zip(model.net.parameters(), ref.net.parameters()):
+        torch.testing.assert_close(w.grad, w_ref.grad, rtol=1e-4, atol=1e-6)
+
+
+def test_version_1_files_load_as_frozen_and_unnormalised():
+    import io
+
+    model = NNRewardModel(NAMES, seed=3, config=NNConfig(hidden=8))
+    payload = torch.load(io.BytesIO(model.to_bytes(optimizer=False)), weights_only=True)
+    payload["version"] = 1
+    for key in ("output_sign", "out_shift", "out_scale"):
+        payload.pop(key)
+    for key in ("input_scaling", "output_norm"):
+        payload["config"].pop(key)
+    buf = io.BytesIO()
+    torch.save(payload, buf)
+    old = NNRewardModel.from_bytes(buf.getvalue())
+    assert old.config.input_scaling == "frozen" and not old.config.output_norm
+    assert (old.out_shift, old.out_scale) == (0.0, 1.0)

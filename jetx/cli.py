@@ -346,11 +346,14 @@ def sweep_cmd(
                             "the head's HOST:PORT / ray://HOST:PORT."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress view; only the closing summary."),
     dry_run: bool = typer.Option(False, "--dry-run", help="List the runs the spec expands to, run nothing."),
+    results: Optional[Path] = typer.Option(
+        None, "--results", help="Folder for each finished run's compact result file (default OUT/results), "
+                                "e.g. docs/results/STUDY to commit as the study goes."),
 ) -> None:
     """Run every train + eval run of a sweep spec in parallel, resumably (re-run to continue)."""
     from jetx.sweep.runner import sweep_command
 
-    code = sweep_command(spec, out, workers, ray, quiet, dry_run)
+    code = sweep_command(spec, out, workers, ray, quiet, dry_run, results)
     if code:
         raise typer.Exit(code)
 
@@ -361,12 +364,19 @@ def sweep_report_cmd(
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="HTML report file (default FOLDER/report.html)."),
     window: Optional[int] = typer.Option(
         None, "--window", help="Learning-curve sliding window in episodes (default episodes / 20)."),
+    img: Optional[Path] = typer.Option(
+        None, "--img", help="Also write Figures 4 and 5 per task as PNG files into this folder (e.g. docs/img)."),
+    commit: Optional[str] = typer.Option(
+        None, "--commit", help="Of a results folder, report the files of this commit (default: the most common)."),
 ) -> None:
-    """Table 1 (median and min ORR, beside the paper's) as Markdown and CSV, and an HTML report with the
-    Figure 4 curves and Figure 6 sensitivity panels."""
-    from jetx.sweep.aggregate import sweep_report
+    """Table 1 (median, IQR, min and every repeat's ORR, beside the paper's) as Markdown and CSV, and an
+    HTML report with the Figure 4 curves, Figure 5 trajectories and Figure 6 sensitivity panels, from
+    run folders or from results files alone."""
+    from jetx.sweep.report import sweep_report
 
-    result = sweep_report(folder, out, window)
+    result = sweep_report(folder, out, window, img, commit)
+    for line in result["skipped"]:
+        typer.echo(f"left out: {line}", err=True)
     typer.echo(result["table1"])
     for path in result["paths"].values():
         typer.echo(f"wrote {path}")

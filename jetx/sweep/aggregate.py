@@ -1,19 +1,20 @@
-"""`jetx sweep-report`: the paper's Table 1 and sensitivity numbers from a folder of run stores.
+"""`jetx sweep-report`'s numbers: the paper's Table 1 and sensitivity figures from a study's runs.
 
-Everything is read from the run stores themselves (read-only): the training settings, the final
-`jetx eval` result (artifact ``eval/<rollouts>``, the ORR) and the last episode's metrics (rank and reward
-correlation on the evaluation dataset). A sweep folder's manifest, when there is one, supplies the base
-point of the study; without one (run folders gathered by hand) the base point is `TrainConfig`'s
-defaults, the paper's main-experiment settings.
+The runs come from a folder of run folders (read-only: the stores' settings, final `jetx eval` result
+and per-episode metrics) or from a folder of results files alone (`jetx.sweep.results`); both give the
+same `RunRecord`s, so the same tables. A sweep folder's manifest, when there is one, supplies the base
+point of the study; without one the base point is `TrainConfig`'s defaults, the paper's main-experiment
+settings.
 
-* **Table 1**: median and minimum ORR over repeats (seeds) per task and model, at the base point, beside
-  the paper's values.
+* **Table 1**: per task and model at the base point, the median, interquartile range and minimum ORR
+  over repeats (seeds) and every repeat's value, beside the paper's median and minimum.
 * **Sensitivity** (Figure 6): for each setting that varies across the runs, with every other varied
   setting at its base value: median and interquartile range of ORR and of the final rank correlation per
   task, model and value, and the NN-minus-tree difference of the medians averaged over the tasks that
   have both.
 
 Medians and quartiles are numpy's (linear interpolation between order statistics), as in Figure 4.
+This module only computes and formats; `jetx.sweep.report` draws the figures and writes the files.
 """
 
 from __future__ import annotations
@@ -22,14 +23,16 @@ import csv
 import io
 import json
 import math
-from dataclasses import asdict, dataclass, field
+from collections import Counter
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 import numpy as np
 
 from jetx.errors import JetxError
-from jetx.sweep.spec import format_value
+from jetx.sweep.results import NOT_FACTORS, RunRecord, is_results_folder, read_results, read_run
+from jetx.sweep.spec import format_value, same_value
 
 # Paper Table 1: (median, minimum) ORR over 10 repeats, per task and model.
 PAPER_TABLE1: dict[tuple[str, str], tuple[float, float]] = {
@@ -47,36 +50,6 @@ FACTOR_LABELS = {"prefs": "preferences K_max", "episodes": "trajectories N_max",
                  "error_rate": "oracle error rate (calibrated beta)", "gamma": "oracle myopia gamma",
                  "beta": "oracle temperature beta", "alpha": "tree size penalty alpha",
                  "epsilon": "oracle mistake rate epsilon", "max_leaves": "tree size limit L_max"}
-_NOT_FACTORS = ("task", "model", "seed", "torch_threads", "dynamics")
-
-
-@dataclass
-class RunRecord:
-    """One run as the reports see it."""
-
-    name: str
-    path: str
-    task: str
-    model: str
-    seed: int
-    settings: dict[str, Any]
-    status: str
-    episodes_done: int
-    episodes: int
-    orr: float | None = None
-    eval_rollouts: int | None = None
-    rank_corr: float | None = None
-    reward_corr: float | None = None
-    n_leaves: int | None = None
-    loss_01: float | None = None
-    wall_s: float | None = None
-    max_rss_mb: float | None = None
-    error: str | None = None
-
-    @property
-    def complete(self) -> bool:
-        """Finished training and evaluated."""
-        return self.status == "finished" and self.orr is not None
 
 
 @dataclass
@@ -113,10 +86,11 @@ class SweepData:
     manifest: dict[str, Any] | None = None
     planned: int | None = None
     skipped_dirs: list[str] = field(default_factory=list)
+    commit: str | None = None  # the commit the runs share (results folder: the only one reported)
 
     def at_base(self, run: RunRecord, except_factor: str | None = None) -> bool:
         """Whether every varied setting (but `except_factor`) of `run` has its base value."""
-        return all(_same(run.settings.get(f), self.base.get(f)) for f in self.varied if f != except_factor)
+        return all(same_value(run.settings.get(f), self.base.get(f)) for f in self.varied if f != except_factor)
 
     def tasks(self) -> list[str]:
         """Tasks present, in the paper's order."""
@@ -129,60 +103,13 @@ class SweepData:
         return [m for m in MODEL_ORDER if m in present] + sorted(present - set(MODEL_ORDER))
 
 
-def _same(a: Any, b: Any) -> bool:
-    if a is None or b is None:
-        return a is b
-    if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool):
-        return math.isclose(float(a), float(b), rel_tol=1e-9, abs_tol=1e-15)
-    return a == b
-
-
 def _defaults() -> dict[str, Any]:
     from dataclasses import fields
 
     from jetx.trainer.loop.online import TrainConfig
 
     d = TrainConfig()
-    return {f.name: getattr(d, f.name) for f in fields(TrainConfig) if f.name not in _NOT_FACTORS}
-
-
-def _read_result(run_dir: Path) -> dict[str, Any]:
-    try:
-        data = json.loads((run_dir / "sweep_result.json").read_text())
-        return data if isinstance(data, dict) else {}
-    except (OSError, json.JSONDecodeError):
-        return {}
-
-
-def read_run(run_dir: Path, eval_rollouts: int | None = None) -> RunRecord:
-    """A `RunRecord` of one run folder (JetxError if it is not a readable training run)."""
-    from jetx.trainer.loop.evaluate import stored_evaluation
-    from jetx.trainer.loop.online import load_config
-    from jetx.trainer.loop.store import RunStore
-
-    with RunStore.open(run_dir, readonly=True) as store:
-        cfg = load_config(store)
-        done = len(store.online_episodes())
-        status = "finished" if store.status == "finished" and done >= cfg.episodes else store.status
-        ev = stored_evaluation(store, eval_rollouts)
-        if ev is None and eval_rollouts is not None:
-            ev = stored_evaluation(store)  # an evaluation at another size is better than none
-        last = store.last_metrics() or {}
-        sweep_meta = store.get_meta("sweep", {}) or {}
-    settings = {k: v for k, v in cfg.to_dict().items() if k not in _NOT_FACTORS}
-    if sweep_meta.get("error_rate") is not None:
-        settings["error_rate"] = sweep_meta["error_rate"]
-    else:  # no target rate given: only a noiseless oracle has a known error rate
-        settings["error_rate"] = 0.0 if cfg.beta == 0 and cfg.epsilon == 0 else None
-    res = _read_result(run_dir)
-    return RunRecord(
-        name=run_dir.name, path=str(run_dir), task=cfg.task, model=cfg.model, seed=cfg.seed,
-        settings=settings, status=status, episodes_done=done, episodes=cfg.episodes,
-        orr=None if ev is None else ev.get("orr"), eval_rollouts=None if ev is None else ev.get("rollouts"),
-        rank_corr=last.get("eval_kendall"), reward_corr=last.get("eval_pearson"), n_leaves=last.get("n_leaves"),
-        loss_01=last.get("loss_01"), wall_s=res.get("wall_s"), max_rss_mb=res.get("max_rss_mb"),
-        error=res.get("error") if res.get("status") == "failed" else None,
-    )
+    return {f.name: getattr(d, f.name) for f in fields(TrainConfig) if f.name not in NOT_FACTORS}
 
 
 def _base_values(manifest: dict[str, Any] | None) -> dict[str, Any]:
@@ -217,29 +144,41 @@ def varied_factors(runs: Sequence[RunRecord]) -> list[str]:
     return sorted(out, key=lambda k: (order.get(k, len(order)), k))
 
 
-def load_sweep(folder: str | Path) -> SweepData:
-    """Every run under `folder` (a sweep output folder, or any folder of run folders)."""
+def load_sweep(folder: str | Path, commit: str | None = None) -> SweepData:
+    """Every run under `folder`: a sweep output folder, any folder of run folders, or a folder of
+    results files (`jetx.sweep.results`; then only the files of one commit, `commit` or the one most
+    of them share, and `skipped_dirs` names every file left out and why)."""
     from jetx.sweep.runner import read_manifest
     from jetx.trainer.loop.runs import find_runs
 
     folder = Path(folder)
     if not folder.is_dir():
         raise JetxError(f"{folder}: no such folder")
-    manifest = read_manifest(folder)
-    eval_rollouts = None if manifest is None else manifest.get("spec", {}).get("eval_rollouts")
-    runs, skipped = [], []
-    for run_dir in find_runs(folder):
-        try:
-            runs.append(read_run(run_dir, eval_rollouts))
-        except JetxError as exc:  # not a training run (e.g. a labelling session): leave it out, say so
-            skipped.append(f"{run_dir}: {exc}")
-    if not runs:
-        raise JetxError(f"{folder}: no training runs found (expected run folders with run.sqlite)")
+    if is_results_folder(folder):
+        runs, skipped, commit = read_results(folder, commit)
+        if not runs:
+            why = f" ({'; '.join(skipped[:3])})" if skipped else ""
+            raise JetxError(f"{folder}: no usable run results{why}")
+        manifest = read_manifest(folder)  # a copied sweep.json, if the study kept one beside its results
+    else:
+        manifest = read_manifest(folder)
+        eval_rollouts = None if manifest is None else manifest.get("spec", {}).get("eval_rollouts")
+        runs, skipped = [], []
+        for run_dir in find_runs(folder):
+            try:
+                runs.append(read_run(run_dir, eval_rollouts))
+            except JetxError as exc:  # not a training run (e.g. a labelling session): leave it out, say so
+                skipped.append(f"{run_dir}: {exc}")
+        if not runs:
+            raise JetxError(f"{folder}: no training runs found (expected run folders with run.sqlite, "
+                            "or results files)")
+        commits = Counter(r.commit for r in runs)
+        commit = next(r.commit for r in runs if commits[r.commit] == max(commits.values()))
     name = manifest.get("name") if manifest else folder.name
     desc = manifest.get("spec", {}).get("description", "") if manifest else ""
     planned = len(manifest.get("runs", [])) if manifest else None
     return SweepData(folder, str(name), str(desc), runs, _base_values(manifest), varied_factors(runs),
-                     manifest, planned, skipped)
+                     manifest, planned, skipped, commit)
 
 
 # -- Table 1 ------------------------------------------------------------------------------------------
@@ -256,6 +195,7 @@ class TableRow:
     runs: int  # base-point runs found, finished or not
     paper_median: float | None
     paper_min: float | None
+    values: list[tuple[int, float]] = field(default_factory=list)  # (seed, ORR) of every complete repeat
 
 
 def table1(data: SweepData) -> list[TableRow]:
@@ -269,11 +209,12 @@ def table1(data: SweepData) -> list[TableRow]:
             done = [r for r in group if r.complete]
             paper = PAPER_TABLE1.get((task, model), (None, None))
             rows.append(TableRow(task, model, Stats.of(r.orr for r in done), Stats.of(r.rank_corr for r in done),
-                                 len(group), paper[0], paper[1]))
+                                 len(group), paper[0], paper[1],
+                                 sorted((r.seed, float(r.orr)) for r in done if r.orr is not None)))
     return rows
 
 
-def _f(x: float | None, digits: int = 3) -> str:
+def paper_number(x: float | None, digits: int = 3) -> str:
     """The paper's number style: .120, -.030; '-' for missing."""
     if x is None or not math.isfinite(x):
         return "-"
@@ -282,18 +223,28 @@ def _f(x: float | None, digits: int = 3) -> str:
 
 
 def table1_markdown(rows: list[TableRow]) -> str:
-    """Table 1 in the paper's shape: columns task x model, rows median and minimum (jetx, paper)."""
+    """Table 1 in the paper's shape (columns task x model): median, IQR and minimum ORR of jetx beside
+    the paper's median and minimum, repeats and median rank correlation; then every repeat's ORR."""
     if not rows:
         return "_no runs at the base point_\n"
     head = ["", *[f"{r.task.capitalize()} {MODEL_LABELS.get(r.model, r.model)}" for r in rows]]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    lines.append("| median ORR, jetx | " + " | ".join(_f(r.orr.median) for r in rows) + " |")
-    lines.append("| median ORR, paper | " + " | ".join(_f(r.paper_median) for r in rows) + " |")
-    lines.append("| min ORR, jetx | " + " | ".join(_f(r.orr.minimum) for r in rows) + " |")
-    lines.append("| min ORR, paper | " + " | ".join(_f(r.paper_min) for r in rows) + " |")
-    lines.append("| repeats, jetx (paper 10) | " + " | ".join(
-        f"{r.orr.n}" + (f" of {r.runs}" if r.runs != r.orr.n else "") for r in rows) + " |")
-    lines.append("| median rank corr., jetx | " + " | ".join(_f(r.rank_corr.median) for r in rows) + " |")
+
+    def line(label: str, cells: Iterable[str]) -> None:
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+
+    line("median ORR, jetx", (paper_number(r.orr.median) for r in rows))
+    line("median ORR, paper", (paper_number(r.paper_median) for r in rows))
+    line("IQR of ORR, jetx", (f"{paper_number(r.orr.q1)} to {paper_number(r.orr.q3)}" if r.orr.n else "-" for r in rows))
+    line("min ORR, jetx", (paper_number(r.orr.minimum) for r in rows))
+    line("min ORR, paper", (paper_number(r.paper_min) for r in rows))
+    line(f"repeats, jetx (paper {PAPER_REPEATS})",
+         (f"{r.orr.n}" + (f" of {r.runs}" if r.runs != r.orr.n else "") for r in rows))
+    line("median rank corr., jetx", (paper_number(r.rank_corr.median) for r in rows))
+    lines += ["", "ORR of every repeat (seed: ORR), lowest first:", "", "| task, model | repeats |", "|---|---|"]
+    for r in rows:
+        vals = ", ".join(f"{seed}: {paper_number(v)}" for seed, v in sorted(r.values, key=lambda sv: sv[1]))
+        lines.append(f"| {r.task.capitalize()} {MODEL_LABELS.get(r.model, r.model)} | {vals or '-'} |")
     return "\n".join(lines) + "\n"
 
 
@@ -302,10 +253,11 @@ def table1_csv(rows: list[TableRow]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["task", "model", "repeats", "runs", "orr_median", "orr_min", "orr_q1", "orr_q3", "orr_max",
-                "paper_orr_median", "paper_orr_min", "rank_corr_median"])
+                "paper_orr_median", "paper_orr_min", "rank_corr_median", "orr_by_seed"])
     for r in rows:
         w.writerow([r.task, r.model, r.orr.n, r.runs, *(_num(v) for v in (r.orr.median, r.orr.minimum, r.orr.q1,
-                    r.orr.q3, r.orr.maximum, r.paper_median, r.paper_min, r.rank_corr.median))])
+                    r.orr.q3, r.orr.maximum, r.paper_median, r.paper_min, r.rank_corr.median)),
+                    " ".join(f"{seed}:{v!r}" for seed, v in r.values)])
     return buf.getvalue()
 
 
@@ -341,7 +293,8 @@ class GapPoint:
     tasks: list[str]
 
 
-def _values(data: SweepData, factor: str) -> list[Any]:
+def factor_values(data: SweepData, factor: str) -> list[Any]:
+    """The values a varied setting takes among the complete runs (every other varied setting at base)."""
     vals: dict[str, Any] = {}
     for r in data.runs:
         # only complete runs: one in flight may not know its settings yet (a noisy run's target error
@@ -356,13 +309,13 @@ def sensitivity(data: SweepData) -> tuple[list[SensitivityPoint], list[GapPoint]
     points: list[SensitivityPoint] = []
     gaps: list[GapPoint] = []
     for factor in data.varied:
-        for value in _values(data, factor):
-            is_base = _same(value, data.base.get(factor))
+        for value in factor_values(data, factor):
+            is_base = same_value(value, data.base.get(factor))
             meds: dict[tuple[str, str], tuple[float | None, float | None]] = {}
             for task in data.tasks():
                 for model in data.models():
                     group = [r for r in data.runs if r.task == task and r.model == model and r.complete
-                             and _same(r.settings.get(factor), value) and data.at_base(r, except_factor=factor)]
+                             and same_value(r.settings.get(factor), value) and data.at_base(r, except_factor=factor)]
                     if not group:
                         continue
                     p = SensitivityPoint(factor, value, is_base, task, model, Stats.of(r.orr for r in group),
@@ -407,7 +360,7 @@ def sensitivity_markdown(points: list[SensitivityPoint], gaps: list[GapPoint], d
         pts = [p for p in points if p.factor == factor]
         cols = sorted({(p.task, p.model) for p in pts},
                       key=lambda tm: (_order(tm[0], TASK_ORDER), _order(tm[1], MODEL_ORDER)))
-        values = _values(data, factor)
+        values = factor_values(data, factor)
         out.append(f"### {FACTOR_LABELS.get(factor, factor)}\n")
         head = [factor, *[f"{t} {MODEL_LABELS.get(m, m)}" for t, m in cols], "NN - tree (mean over tasks)"]
         out.append("| " + " | ".join(head) + " |")
@@ -416,15 +369,15 @@ def sensitivity_markdown(points: list[SensitivityPoint], gaps: list[GapPoint], d
             for v in values:
                 cells = []
                 for t, m in cols:
-                    p = next((q for q in pts if q.task == t and q.model == m and _same(q.value, v)), None)
+                    p = next((q for q in pts if q.task == t and q.model == m and same_value(q.value, v)), None)
                     s = None if p is None else getattr(p, metric)
                     cells.append("-" if s is None or s.median is None else
-                                 f"{_f(s.median)} [{_f(s.q1)}, {_f(s.q3)}] n={s.n}")
-                g = next((q for q in gaps if q.factor == factor and _same(q.value, v)), None)
+                                 f"{paper_number(s.median)} [{paper_number(s.q1)}, {paper_number(s.q3)}] n={s.n}")
+                g = next((q for q in gaps if q.factor == factor and same_value(q.value, v)), None)
                 gap = None if g is None else (g.orr_gap if metric == "orr" else g.rank_corr_gap)
-                label = format_value(v) + (" (base)" if _same(v, data.base.get(factor)) else "")
+                label = format_value(v) + (" (base)" if same_value(v, data.base.get(factor)) else "")
                 name = "ORR" if metric == "orr" else "rank corr."
-                out.append(f"| {name} at {label} | " + " | ".join(cells) + f" | {_f(gap)} |")
+                out.append(f"| {name} at {label} | " + " | ".join(cells) + f" | {paper_number(gap)} |")
         out.append("")
     return "\n".join(out)
 
@@ -441,8 +394,11 @@ def write_tables(data: SweepData, folder: Path) -> dict[str, Path]:
     rows = table1(data)
     paths = {}
     header = (f"# {data.name}: oracle regret ratio (Table 1 shape)\n\n"
-              f"Median and minimum over repeats of the final model's ORR (jetx eval), at the base point"
-              f"{_base_text(data)}; the paper's values (10 repeats) beside them.\n\n")
+              f"Median, interquartile range and minimum over repeats of the final model's ORR (jetx eval), "
+              f"at the base point{_base_text(data)}; the paper's median and minimum (10 repeats) beside "
+              f"them; then every repeat's value.\n\n"
+              + (f"Results files of commit {data.commit}.\n\n" if data.commit else "")
+              + "".join(f"Left out: {s}\n\n" for s in data.skipped_dirs))
     paths["table1_md"] = folder / "table1.md"
     paths["table1_md"].write_text(header + table1_markdown(rows))
     paths["table1_csv"] = folder / "table1.csv"
@@ -479,26 +435,3 @@ def status_counts(data: SweepData) -> dict[str, int]:
     if data.planned is not None:
         c["planned"] = data.planned
     return c
-
-
-def sweep_report(folder: str | Path, out: str | Path | None = None, window: int | None = None) -> dict[str, Any]:
-    """`jetx sweep-report`: write the tables next to the runs and the HTML report to `out`.
-
-    Returns the written paths, Table 1 as Markdown and the status counts.
-    """
-    from jetx.sweep.report import build_sweep_report
-
-    data = load_sweep(folder)
-    folder = Path(folder)
-    paths = write_tables(data, folder)
-    html_path = Path(out) if out is not None else folder / "report.html"
-    if html_path.suffix.lower() not in (".html", ".htm"):
-        raise JetxError(f"--out {html_path}: the report is HTML; give a .html file")
-    paths["html"] = build_sweep_report(data, html_path, window=window)
-    return {"paths": {k: str(v) for k, v in paths.items()}, "table1": table1_markdown(table1(data)),
-            "counts": status_counts(data), "varied": data.varied, "skipped": data.skipped_dirs}
-
-
-def records_json(data: SweepData) -> list[dict[str, Any]]:
-    """Every run record as plain dicts (for notebooks and the HTML runs table)."""
-    return [asdict(r) for r in data.runs]

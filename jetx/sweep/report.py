@@ -1,16 +1,17 @@
-"""The HTML report of `jetx sweep-report`: Table 1, Figure 4 curves and Figure 6 panels of a sweep.
+"""`jetx sweep-report`: the tables, the HTML report and the PNG figures of a study.
 
-One self-contained file (plotly.js embedded once, no network), with:
+From a sweep folder, any folder of run folders, or a folder of results files alone
+(`jetx.sweep.aggregate.load_sweep`). Writes, next to the runs:
 
-1. overview: the sweep, its runs by state, the base point;
-2. Table 1: median and minimum ORR per task and model, jetx beside the paper;
-3. Figure 4: the learning curves of the base-point runs per task (median and interquartile range over
-   repeats), drawn by `jetx.viz.plots.learning_curves`, the same figure `jetx report` shows;
-4. Figure 6: per varied setting, ORR and final rank correlation against the setting's values (median and
-   IQR per task and model; the base value in bold) and, in the last column, the NN-minus-tree
-   difference of the medians averaged over tasks (below zero: the NN is better on ORR; on rank
-   correlation above zero is better for the NN);
-5. every run with its numbers.
+* ``table1.md`` / ``table1.csv`` (and ``sensitivity.md`` / ``.csv`` when a setting varies),
+  `jetx.sweep.aggregate`;
+* ``report.html``: one self-contained file (plotly.js embedded once, no network) with the overview,
+  Table 1, Figure 4 (learning curves of the base-point runs per task, median and IQR over repeats,
+  `jetx.viz.plots.learning_curves`), Figure 5 (the evaluation rollouts of each task and model's best
+  repeat by ORR, coloured by each rollout's regret), Figure 6 (per varied setting, ORR and final rank
+  correlation against its values and the NN-minus-tree gap) and every run with its numbers;
+* with ``img``: Figures 4 and 5 as PNG images per task (``NAME-fig4-TASK.png``, ``NAME-fig5-TASK.png``,
+  `jetx.viz.png`), for Markdown documents.
 """
 
 from __future__ import annotations
@@ -18,6 +19,9 @@ from __future__ import annotations
 import html
 import time
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 import plotly.graph_objects as go
 import plotly.io as pio
@@ -29,17 +33,21 @@ from jetx.errors import JetxError
 from jetx.sweep.aggregate import (
     FACTOR_LABELS,
     MODEL_LABELS,
+    PAPER_REPEATS,
     GapPoint,
     SensitivityPoint,
     SweepData,
-    _f,
-    _same,
-    _values,
+    factor_values,
+    load_sweep,
+    paper_number,
     sensitivity,
     status_counts,
     table1,
+    table1_markdown,
+    write_tables,
 )
-from jetx.sweep.spec import format_value
+from jetx.sweep.results import RunRecord
+from jetx.sweep.spec import format_value, same_value
 from jetx.viz.report import REPORT_CSS
 
 # Figure 4 comes from jetx.viz.plots.learning_curves, which colours groups by plotly's D3 palette in the
@@ -78,9 +86,11 @@ def _overview(data: SweepData) -> str:
     if data.varied:
         base = ", ".join(f"{f} = {format_value(data.base.get(f))}" for f in data.varied)
         parts.append(f'<p class="caption">Varied settings: {", ".join(data.varied)}; base point: {base}.</p>')
+    if data.commit is not None:
+        parts.append(f'<p class="caption">Results files of commit {html.escape(data.commit)}.</p>')
     if data.skipped_dirs:
-        parts.append('<p class="note">Left out (not training runs): ' +
-                     html.escape("; ".join(data.skipped_dirs[:5])) + "</p>")
+        parts.append('<p class="note">Left out: ' + html.escape("; ".join(data.skipped_dirs[:8])) +
+                     (f" and {len(data.skipped_dirs) - 8} more" if len(data.skipped_dirs) > 8 else "") + "</p>")
     if c["complete"] < len(data.runs):
         parts.append('<p class="note">Unfinished, unevaluated and failed runs are left out of every '
                      "statistic; re-run the same <code>jetx sweep</code> command to complete them.</p>")
@@ -92,37 +102,51 @@ def _table1_html(data: SweepData) -> str:
     if not rows:
         return '<p class="note">No finished runs at the base point.</p>'
     head = ["", *[f"{r.task.capitalize()} {MODEL_LABELS.get(r.model, r.model)}" for r in rows]]
-    body = [["median ORR, jetx", *[_f(r.orr.median) for r in rows]],
-            ["median ORR, paper", *[_f(r.paper_median) for r in rows]],
-            ["min ORR, jetx", *[_f(r.orr.minimum) for r in rows]],
-            ["min ORR, paper", *[_f(r.paper_min) for r in rows]],
-            ["repeats, jetx (paper 10)", *[str(r.orr.n) for r in rows]],
-            ["median rank corr., jetx", *[_f(r.rank_corr.median) for r in rows]]]
+    body = [["median ORR, jetx", *[paper_number(r.orr.median) for r in rows]],
+            ["median ORR, paper", *[paper_number(r.paper_median) for r in rows]],
+            ["IQR of ORR, jetx", *[f"{paper_number(r.orr.q1)} to {paper_number(r.orr.q3)}" for r in rows]],
+            ["min ORR, jetx", *[paper_number(r.orr.minimum) for r in rows]],
+            ["min ORR, paper", *[paper_number(r.paper_min) for r in rows]],
+            [f"repeats, jetx (paper {PAPER_REPEATS})", *[str(r.orr.n) for r in rows]],
+            ["median rank corr., jetx", *[paper_number(r.rank_corr.median) for r in rows]],
+            ["every repeat (lowest first)",
+             *[" ".join(paper_number(v) for v in sorted(v for _, v in r.values)) for r in rows]]]
     cap = ("Oracle regret ratio of each run's final reward model: (median oracle-agent return - median "
            "model-agent return) / (oracle - random), over <code>jetx eval</code> rollouts; lower is better, "
-           "below 0 beats planning on the true reward. Median and minimum over repeats (seeds).")
-    return f'<p class="caption">{cap}</p>' + _table(head, body, ["", "paper", "", "paper", "", ""])
+           "below 0 beats planning on the true reward. Median, interquartile range and minimum over repeats "
+           "(seeds), and every repeat's value.")
+    return f'<p class="caption">{cap}</p>' + _table(head, body, ["", "paper", "", "", "paper", "", "", ""])
+
+
+def _base_runs(data: SweepData, task: str) -> list[RunRecord]:
+    order = {m: i for i, m in enumerate(data.models())}
+    return sorted((r for r in data.runs if r.task == task and data.at_base(r) and r.episodes_done > 0),
+                  key=lambda r: (order[r.model], r.seed))
+
+
+def curves_figure(data: SweepData, task: str, window: int) -> go.Figure | None:
+    """Figure 4 of one task: learning curves of its base-point runs (median and IQR per model)."""
+    from jetx.viz.plots import learning_curves
+
+    runs = [r for r in _base_runs(data, task) if r.metrics.get("episode")]
+    if not runs:
+        return None
+    fig = learning_curves(runs, window=window)
+    fig.update_layout(title=dict(text=f"{task.capitalize()}: learning curves ({len(runs)} runs; median "
+                                      f"and IQR over repeats, window {window})"))
+    return fig
 
 
 def _curves(data: SweepData, window: int) -> str:
-    from jetx.viz.plots import learning_curves
-
     out = []
     for task in data.tasks():
-        order = {m: i for i, m in enumerate(data.models())}
-        chosen = sorted((r for r in data.runs if r.task == task and data.at_base(r) and r.episodes_done > 0),
-                        key=lambda r: (order[r.model], r.seed))
-        runs = [Path(r.path) for r in chosen]
-        if not runs:
-            continue
         try:
-            fig = learning_curves(runs, window=window)
+            fig = curves_figure(data, task, window)
         except JetxError as exc:
             out.append(f'<p class="note">{html.escape(task)}: {html.escape(str(exc))}</p>')
             continue
-        fig.update_layout(title=dict(text=f"{task.capitalize()}: learning curves ({len(runs)} runs; median "
-                                          f"and IQR over repeats, window {window})"))
-        out.append(_fig_html(fig, f"curves-{task}"))
+        if fig is not None:
+            out.append(_fig_html(fig, f"curves-{task}"))
     if not out:
         return '<p class="note">No runs with episodes at the base point.</p>'
     cap = ("Figure 4 a-e: online ORR of each episode's trajectory, leaves, 0-1 loss on the run's own "
@@ -131,12 +155,96 @@ def _curves(data: SweepData, window: int) -> str:
     return f'<p class="caption">{cap}</p>' + "\n".join(out)
 
 
+def _rollout_regret(ev: dict[str, Any]) -> np.ndarray:
+    """Each evaluation rollout's oracle regret ratio (the ORR formula on its own return)."""
+    ret = np.asarray(ev.get("returns_model") or [], dtype=np.float64)
+    o, r = ev.get("median_return_oracle"), ev.get("median_return_random")
+    if o is None or r is None or o == r:
+        return np.full(ret.shape, np.nan)
+    return (o - ret) / (o - r)
+
+
+def trajectory_figure(data: SweepData, task: str) -> go.Figure | None:
+    """Figure 5 of one task: per model (columns), the evaluation rollouts of its best repeat by ORR,
+    one row per recorded feature against time, each rollout coloured by its own regret ratio (blue
+    low, red high, clipped to [0, 1]); dashed black: the rollout with the highest predicted return."""
+    from plotly.colors import sample_colorscale
+
+    from jetx.viz.colors import REGRET_COLORSCALE
+
+    best: list[RunRecord] = []
+    for model in data.models():
+        group = [r for r in data.runs if r.task == task and r.model == model and data.at_base(r) and r.complete
+                 and (r.evaluation or {}).get("series_model")]
+        if group:
+            best.append(min(group, key=lambda r: (r.orr, r.seed)))
+    if not best:
+        return None
+    feats = list(best[0].evaluation["series_features"])  # type: ignore[index]
+    titles = [f"{MODEL_LABELS.get(r.model, r.model)} (seed {r.seed}, ORR {paper_number(r.orr)})" for r in best]
+    fig = make_subplots(rows=len(feats), cols=len(best), shared_xaxes=True, column_titles=titles,
+                        horizontal_spacing=0.04, vertical_spacing=0.05)
+    n_bins = 11
+    colours = sample_colorscale(REGRET_COLORSCALE, list((np.arange(n_bins) + 0.5) / n_bins))
+    for col, run in enumerate(best, start=1):
+        ev = run.evaluation or {}
+        series = ev["series_model"]
+        regret = _rollout_regret(ev)
+        bins = np.minimum((np.clip(np.nan_to_num(regret, nan=1.0), 0, 1) * n_bins).astype(int), n_bins - 1)
+        pred = np.asarray(ev.get("predicted_returns_model") or [], dtype=np.float64)
+        top = int(np.argmax(pred)) if pred.size == len(series) and pred.size else None
+        for row, name in enumerate(feats, start=1):
+            for b in range(n_bins):
+                members = np.flatnonzero(bins == b)
+                if not members.size:
+                    continue
+                xs, ys = [], []
+                for k in members:
+                    y = series[k][row - 1]
+                    xs += list(range(len(y))) + [None]
+                    ys += list(y) + [None]
+                fig.add_trace(go.Scatter(x=xs, y=ys, mode="lines", line=dict(color=colours[b], width=1),
+                                         opacity=0.7, showlegend=False, hoverinfo="skip"), row=row, col=col)
+            if top is not None:
+                y = series[top][row - 1]
+                fig.add_trace(go.Scatter(x=list(range(len(y))), y=y, mode="lines", name="highest predicted return",
+                                         line=dict(color="black", width=2, dash="dash"), legendgroup="best",
+                                         showlegend=row == 1 and col == 1), row=row, col=col)
+            if col == 1:
+                fig.update_yaxes(title_text=name, row=row, col=col)
+        fig.update_xaxes(title_text="timestep", row=len(feats), col=col)
+    fig.add_trace(go.Scatter(x=[None], y=[None], mode="markers", showlegend=False, hoverinfo="skip",
+                             marker=dict(colorscale=REGRET_COLORSCALE, cmin=0, cmax=1, color=[0.5],
+                                         colorbar=dict(title=dict(text="rollout<br>ORR", side="right"),
+                                                       thickness=12, len=0.6))), row=1, col=1)
+    n = len(best[0].evaluation["series_model"])  # type: ignore[index]
+    fig.update_layout(title=dict(text=f"{task.capitalize()}: {n} evaluation rollouts of each model's best repeat "
+                                      "by ORR, coloured by each rollout's ORR", x=0.01),
+                      height=200 * len(feats) + 140, template="plotly_white", margin=dict(l=70, r=30, t=90, b=50),
+                      legend=dict(orientation="h", y=-0.12, x=0.0))
+    return fig
+
+
+def _trajectories(data: SweepData) -> str:
+    figs = []
+    for task in data.tasks():
+        fig = trajectory_figure(data, task)
+        if fig is not None:
+            figs.append(_fig_html(fig, f"traj-{task}"))
+    if not figs:
+        return '<p class="note">No evaluation recorded rollout series (runs evaluated before they were kept).</p>'
+    cap = ("Figure 5: the final agents' evaluation rollouts (the same initial conditions for every model), "
+           "coloured by each rollout's oracle regret ratio; dashed black: the rollout whose return the "
+           "model predicts highest. The oracle and random agents' rollouts are not part of a run's result.")
+    return f'<p class="caption">{cap}</p>' + "\n".join(figs)
+
+
 def sensitivity_figure(data: SweepData, factor: str, points: list[SensitivityPoint],
                        gaps: list[GapPoint]) -> go.Figure:
     """Figure 6 for one setting: ORR (top) and rank correlation (bottom) per task, and the NN-tree gap."""
     tasks = data.tasks()
-    values = _values(data, factor)
-    labels = [(f"<b>{format_value(v)}</b>" if _same(v, data.base.get(factor)) else format_value(v)) for v in values]
+    values = factor_values(data, factor)
+    labels = [(f"<b>{format_value(v)}</b>" if same_value(v, data.base.get(factor)) else format_value(v)) for v in values]
     titles = [t.capitalize() for t in tasks] + ["NN - tree (mean over tasks)"]
     fig = make_subplots(rows=2, cols=len(tasks) + 1, subplot_titles=titles, shared_xaxes=True,
                         horizontal_spacing=0.05, vertical_spacing=0.1)
@@ -147,7 +255,7 @@ def sensitivity_figure(data: SweepData, factor: str, points: list[SensitivityPoi
                 xs, ys, lo, hi = [], [], [], []
                 for i, v in enumerate(values):
                     p = next((q for q in points if q.factor == factor and q.task == task and q.model == model
-                              and _same(q.value, v)), None)
+                              and same_value(q.value, v)), None)
                     s = None if p is None else getattr(p, metric)
                     if s is None or s.median is None:
                         continue
@@ -165,7 +273,7 @@ def sensitivity_figure(data: SweepData, factor: str, points: list[SensitivityPoi
                     hovertemplate=f"{task} {model}<br>%{{y:.3f}}<extra></extra>"), row=row, col=col)
         gap_x, gap_y = [], []
         for i, v in enumerate(values):
-            g = next((q for q in gaps if q.factor == factor and _same(q.value, v)), None)
+            g = next((q for q in gaps if q.factor == factor and same_value(q.value, v)), None)
             val = None if g is None else (g.orr_gap if metric == "orr" else g.rank_corr_gap)
             if val is not None:
                 gap_x.append(i)
@@ -206,8 +314,8 @@ def _runs_table(data: SweepData) -> str:
     rows = []
     for r in sorted(data.runs, key=lambda r: r.name):
         rows.append([r.name, r.task, r.model, str(r.seed), *[format_value(r.settings.get(f)) for f in data.varied],
-                     "failed" if r.error else r.status, f"{r.episodes_done}/{r.episodes}", _f(r.orr),
-                     _f(r.rank_corr), "-" if r.n_leaves is None else str(r.n_leaves),
+                     "failed" if r.error else r.status, f"{r.episodes_done}/{r.episodes}", paper_number(r.orr),
+                     paper_number(r.rank_corr), "-" if r.n_leaves is None else str(r.n_leaves),
                      "-" if r.wall_s is None else f"{r.wall_s:.0f}",
                      "-" if r.max_rss_mb is None else f"{r.max_rss_mb:.0f}"])
     return _table(head, rows, left=3 + len(data.varied))
@@ -233,6 +341,7 @@ def build_sweep_report(data: SweepData, out: str | Path, window: int | None = No
         _section("overview", "Overview", _overview(data)),
         _section("table1", "Table 1: oracle regret ratio", _table1_html(data)),
         _section("curves", "Figure 4: learning curves", _curves(data, win)),
+        _section("trajectories", "Figure 5: trajectories", _trajectories(data)),
         _section("sensitivity", "Figure 6: sensitivity", _sensitivity(data)),
         _section("runs", "Runs", _runs_table(data)),
     ])
@@ -247,3 +356,40 @@ def build_sweep_report(data: SweepData, out: str | Path, window: int | None = No
         raise JetxError(f"{out}: cannot write ({exc.strerror})") from None
     return out
 
+
+def write_figures(data: SweepData, folder: str | Path, window: int | None = None) -> dict[str, Path]:
+    """Figures 4 and 5 of every task as PNG files in `folder` (``NAME-fig4-TASK.png``, ``NAME-fig5-TASK.png``)."""
+    from jetx.viz.png import write_png
+
+    folder = Path(folder)
+    win = window or default_window(data)
+    paths: dict[str, Path] = {}
+    for task in data.tasks():
+        fig = curves_figure(data, task, win)
+        if fig is not None:
+            paths[f"fig4_{task}"] = write_png(fig, folder / f"{data.name}-fig4-{task}.png", width=1600, height=380)
+        fig = trajectory_figure(data, task)
+        if fig is not None:
+            paths[f"fig5_{task}"] = write_png(fig, folder / f"{data.name}-fig5-{task}.png", width=1400)
+    return paths
+
+
+def sweep_report(folder: str | Path, out: str | Path | None = None, window: int | None = None,
+                 img: str | Path | None = None, commit: str | None = None) -> dict[str, Any]:
+    """`jetx sweep-report`: tables next to the runs, the HTML report at `out` and, with `img`, the PNG
+    figures there. `commit` picks the commit of a results folder (default: the one most files share).
+
+    Returns the written paths, Table 1 as Markdown, the status counts, the varied settings, what was
+    left out and the commit.
+    """
+    html_path = Path(out) if out is not None else Path(folder) / "report.html"
+    if html_path.suffix.lower() not in (".html", ".htm"):
+        raise JetxError(f"--out {html_path}: the report is HTML; give a .html file")
+    data = load_sweep(folder, commit=commit)
+    paths = write_tables(data, Path(folder))
+    paths["html"] = build_sweep_report(data, html_path, window=window)
+    if img is not None:
+        paths.update(write_figures(data, img, window))
+    return {"paths": {k: str(v) for k, v in paths.items()}, "table1": table1_markdown(table1(data)),
+            "counts": status_counts(data), "varied": data.varied, "skipped": data.skipped_dirs,
+            "commit": data.commit}

@@ -8,6 +8,9 @@ Layout of an output folder ``OUT``::
                               calibration results, shared by all its runs
     OUT/runs/NAME/            one ordinary run folder per run (run.sqlite: `jetx runs`, `jetx report`,
                               `jetx explain` all work on it), plus sweep_result.json and sweep.log
+    OUT/results/NAME.json     each finished run's compact result (`jetx.sweep.results`), written as it
+                              finishes (``--results DIR`` puts them elsewhere, e.g. a docs/results/
+                              folder to commit as the study goes), with a copy of the manifest
 
 Phases:
 
@@ -607,7 +610,7 @@ def _check_dynamics(spec: SweepSpec, plans: list[RunPlan]) -> None:
 
 
 def run_sweep(spec_path: str | Path, out: str | Path, workers: int | None = None, ray: str | None = None,
-              quiet: bool = False) -> SweepSummary:
+              quiet: bool = False, results: str | Path | None = None) -> SweepSummary:
     """Run (or continue) the sweep of `spec_path` into `out`.
 
     Args:
@@ -617,6 +620,7 @@ def run_sweep(spec_path: str | Path, out: str | Path, workers: int | None = None
         ray: None for the local process pool, else 'local' (a private Ray instance on this machine),
             'auto' (the Ray cluster this machine belongs to) or a head address HOST:PORT / ray://HOST:PORT.
         quiet: no progress view or messages.
+        results: folder of the runs' results files (default OUT/results).
 
     Returns:
         A `SweepSummary`; runs that failed are listed there (the sweep carries on past them).
@@ -630,6 +634,9 @@ def run_sweep(spec_path: str | Path, out: str | Path, workers: int | None = None
     out = Path(out).absolute()  # workers (Ray's included) may run in another working directory
     check_output(out, spec)
     runs_dir, cache = out / "runs", out / "cache"
+    results_dir = Path(results).absolute() if results is not None else out / "results"
+    if results_dir.exists() and not results_dir.is_dir():
+        raise JetxError(f"--results {results_dir}: exists and is not a folder")
     # connect first: a bad --ray address leaves no trace in the output folder
     pool: Any = RayPool(ray, workers) if ray else LocalPool(workers or available_cores())
     try:
@@ -639,13 +646,15 @@ def run_sweep(spec_path: str | Path, out: str | Path, workers: int | None = None
         raise JetxError(f"{out}: cannot create the output folder ({exc.strerror})") from None
     try:
         with sweep_lock(out):
-            return _locked_sweep(spec, spec_path, plans, out, runs_dir, cache, pool, ray, quiet, t_start)
+            return _locked_sweep(spec, spec_path, plans, out, runs_dir, cache, pool, ray, quiet, t_start,
+                                 results_dir)
     finally:
         pool.close()
 
 
 def _locked_sweep(spec: SweepSpec, spec_path: str | Path, plans: list[RunPlan], out: Path, runs_dir: Path,
-                  cache: Path, pool: Any, ray: str | None, quiet: bool, t_start: float) -> SweepSummary:
+                  cache: Path, pool: Any, ray: str | None, quiet: bool, t_start: float,
+                  results_dir: Path) -> SweepSummary:
     from jetx.trainer.loop.orr_reference import cache_dir as user_cache_dir
 
     manifest: dict[str, Any] = {
@@ -661,13 +670,23 @@ def _locked_sweep(spec: SweepSpec, spec_path: str | Path, plans: list[RunPlan], 
 
     summary = SweepSummary(out, spec.name, pool.name if not ray else f"ray ({ray})", pool.slots, len(plans))
     _sweep(spec, plans, out, runs_dir, cache, pool, manifest, summary, quiet,
-           {"JETX_CACHE_DIR": str(user_cache_dir()), **THREAD_ENV})
+           {"JETX_CACHE_DIR": str(user_cache_dir()), **THREAD_ENV}, results_dir)
     summary.wall_s = time.time() - t_start
     return summary
 
 
+def _record_result(run_dir: Path, results_dir: Path, eval_rollouts: int) -> None:
+    """Write a finished run's results file (`jetx.sweep.results`)."""
+    from jetx.sweep.results import read_run, write_result
+
+    write_result(results_dir, read_run(run_dir, eval_rollouts, result_file=RESULT_FILE))
+
+
 def _sweep(spec: SweepSpec, plans: list[RunPlan], out: Path, runs_dir: Path, cache: Path, pool: Any,
-           manifest: dict[str, Any], summary: SweepSummary, quiet: bool, prepare_env: dict[str, str]) -> None:
+           manifest: dict[str, Any], summary: SweepSummary, quiet: bool, prepare_env: dict[str, str],
+           results_dir: Path) -> None:
+    from jetx.sweep.results import result_path
+
     console = None
     if not quiet:
         from rich.console import Console
@@ -721,6 +740,8 @@ def _sweep(spec: SweepSpec, plans: list[RunPlan], out: Path, runs_dir: Path, cac
         if state == "finished":
             summary.skipped.append(plan.name)
             units_done += units
+            if not result_path(results_dir, plan.name).is_file():  # finished before results files
+                _record_result(run_dir, results_dir, spec.eval_rollouts)
             continue
         units_done += done
         meta = {"sweep": spec.name, "run": plan.name, "point": plan.point, "error_rate": plan.error_rate,
@@ -729,6 +750,7 @@ def _sweep(spec: SweepSpec, plans: list[RunPlan], out: Path, runs_dir: Path, cac
                      "config": cfg.to_dict(), "eval_rollouts": spec.eval_rollouts, "sweep_meta": meta,
                      "units": units, "episodes": cfg.episodes, "done_before": done})
     write_json(out / MANIFEST, manifest)
+    write_json(results_dir / MANIFEST, manifest)  # the study's base point and plan, beside its results
     # longest first: the last runs to start are short, so the workers finish together
     jobs.sort(key=lambda j: -(j["episodes"] - j["done_before"]))
 
@@ -746,6 +768,11 @@ def _sweep(spec: SweepSpec, plans: list[RunPlan], out: Path, runs_dir: Path, cac
 
     def ended(job: dict[str, Any], result: dict[str, Any]) -> None:
         summary.results[job["name"]] = result
+        if result.get("status") == "finished":
+            try:
+                _record_result(Path(job["run_dir"]), results_dir, spec.eval_rollouts)
+            except (JetxError, OSError) as exc:
+                result = {**result, "status": "failed", "error": f"results file: {exc}"}
         if result.get("status") != "finished":
             summary.failed[job["name"]] = str(result.get("error"))
         view.finished(job, result, job["units"])
@@ -770,7 +797,7 @@ def format_summary(summary: SweepSummary) -> str:
 
 
 def sweep_command(spec: str | Path, out: str | Path | None, workers: int | None, ray: str | None,
-                  quiet: bool, dry_run: bool) -> int:
+                  quiet: bool, dry_run: bool, results: str | Path | None = None) -> int:
     """`jetx sweep`: run the sweep (or list its runs with --dry-run); returns the exit code."""
     if dry_run:
         s = load_spec(spec)
@@ -784,7 +811,7 @@ def sweep_command(spec: str | Path, out: str | Path | None, workers: int | None,
     if out is None:
         out = Path("runs") / "sweeps" / load_spec(spec).name
     try:
-        summary = run_sweep(spec, out, workers=workers, ray=ray, quiet=quiet)
+        summary = run_sweep(spec, out, workers=workers, ray=ray, quiet=quiet, results=results)
     except KeyboardInterrupt:
         print(f"interrupted; continue with the same command (jetx sweep {spec} --out {out})", file=sys.stderr)
         return 130

@@ -172,15 +172,18 @@ class SweepSpec:
         parts = [f"{task}-{model}-s{seed}"]
         for k in self.vary:
             v = point.get(k, self.base_value(k))
-            if not _same(v, self.base_value(k)):
+            if not same_value(v, self.base_value(k)):
                 parts.append(f"{k}{format_value(v)}")
         full_point = {k: point.get(k, self.base_value(k)) for k in self.vary}
         return RunPlan("-".join(parts), task, model, seed, values, error_rate, full_point)
 
 
-def _same(a: Any, b: Any) -> bool:
+def same_value(a: Any, b: Any) -> bool:
+    """Whether two setting values are the same (numbers to a relative 1e-9, None only equal to None)."""
+    if a is None or b is None:
+        return a is b
     if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool):
-        return math.isclose(float(a), float(b), rel_tol=1e-12, abs_tol=0.0)
+        return math.isclose(float(a), float(b), rel_tol=1e-9, abs_tol=1e-15)
     return a == b
 
 

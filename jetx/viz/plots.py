@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Iterable, Protocol, Sequence
 
 import numpy as np
 import plotly.graph_objects as go
@@ -90,11 +90,24 @@ def _pooled_quantiles(
     return episodes, np.asarray(med), np.asarray(q1), np.asarray(q3)
 
 
-def learning_curves(runs: RunLike | Sequence[RunLike], window: int = 1) -> go.Figure:
+class MetricSeries(Protocol):
+    """What `learning_curves` reads of a run: `RunData`, or a study's compact record
+    (jetx.sweep.results.RunRecord)."""
+
+    name: str
+
+    @property
+    def group(self) -> str: ...
+
+    def metric_series(self, key: str) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+def learning_curves(runs: RunLike | MetricSeries | Sequence[RunLike | MetricSeries], window: int = 1) -> go.Figure:
     """Figure 4 a-e: online oracle regret ratio, leaves, 0-1 loss, reward and rank correlation.
 
     Args:
-        runs: one run or several. Runs sharing task and model (their `group`) are pooled: a single run
+        runs: one run or several (run folders, `RunData`, or anything with `name`, `group` and
+            `metric_series`). Runs sharing task and model (their `group`) are pooled: a single run
             is drawn as its line, several as the median with an interquartile band.
         window: width in episodes of the sliding window the median and quartiles pool over (the paper
             uses sliding windows; 1 = per episode).
@@ -103,11 +116,12 @@ def learning_curves(runs: RunLike | Sequence[RunLike], window: int = 1) -> go.Fi
     """
     if window < 1:
         raise JetxError(f"--window must be at least 1, got {window}")
-    items = [runs] if isinstance(runs, (RunData, str, Path)) else list(runs)
+    one = isinstance(runs, (RunData, str, Path)) or hasattr(runs, "metric_series")
+    items = [runs] if one else list(runs)  # type: ignore[arg-type]
     if not items:
         raise JetxError("no runs given")
-    datas = [_as_run(r) for r in items]
-    groups: dict[str, list[RunData]] = {}
+    datas = [r if hasattr(r, "metric_series") else _as_run(r) for r in items]
+    groups: dict[str, list[MetricSeries]] = {}
     for d in datas:
         groups.setdefault(d.group, []).append(d)
     fig = make_subplots(rows=1, cols=len(METRICS), subplot_titles=[title for _, _, title in METRICS],

@@ -23,6 +23,8 @@ import pytest
 
 from jetx.cli import main
 from jetx.sweep import aggregate as agg
+from jetx.sweep.report import sweep_report
+from jetx.sweep.results import RunRecord, read_results, read_run, write_result
 from jetx.sweep.runner import MANIFEST, MANIFEST_FORMAT, MANIFEST_VERSION, SweepView, run_sweep, run_state
 from jetx.sweep.spec import load_spec, parse_spec
 from jetx.sweep.worker import calibrate_error_rate, eval_returns
@@ -305,7 +307,7 @@ def test_sensitivity_medians_and_nn_minus_tree_gap_by_hand(tmp_path):
     r = rows_csv[("prefs", "50", "chase", "tree")]
     assert (r["is_base"], r["repeats"], float(r["orr_median"])) == ("0", "2", pytest.approx(0.7))
     assert float(rows_csv[("prefs", "50", "mean:chase+land", "nn-tree")]["orr_median"]) == pytest.approx(-0.2)
-    result = agg.sweep_report(tmp_path)
+    result = sweep_report(tmp_path)
     html = Path(result["paths"]["html"]).read_text()
     assert "Sensitivity to preferences K_max" in html
     assert '"ticktext":["50","\\u003cb\\u003e100\\u003c\\u002fb\\u003e"]' in html  # the base value in bold
@@ -323,6 +325,63 @@ def test_sensitivity_leaves_out_runs_still_in_flight(tmp_path):
     assert sorted(p.value for p in points if p.factor == "error_rate") == [0.0, 0.3]
     assert [g.value for g in gaps if g.factor == "error_rate"] == [0.0, 0.3]
     assert "None" not in agg.sensitivity_markdown(points, gaps, data)
+
+
+def test_results_files_round_trip_and_give_the_report_of_the_run_folders(tmp_path):
+    """Each run folder's compact result written as a file and read back is the same record, and the
+    report built from the results folder alone equals the one built from the run folders."""
+    runs = tmp_path / "study"
+    for seed, orr in enumerate([0.3, -0.1, 0.2]):
+        _hand_run(runs, "follow", "nn", seed, orr, tau=0.8)
+    for seed, orr in enumerate([0.5, 0.1]):
+        _hand_run(runs, "land", "tree", seed, orr, tau=0.5 + 0.1 * seed)
+    results = tmp_path / "files" / "study"  # no manifest: the study is named after its folder
+    for run_dir in sorted((runs / "runs").iterdir()):
+        record = read_run(run_dir)
+        path = write_result(results, record)
+        back = RunRecord.from_dict(json.loads(path.read_text()), str(path))
+        assert {**back.__dict__, "path": None} == {**record.__dict__, "path": None}
+        assert back.metric_series("rank_corr")[1][-1] == record.rank_corr and record.metrics["episode"][0] == 1
+    from_runs = agg.load_sweep(runs)
+    from_files = agg.load_sweep(results)
+    assert from_files.skipped_dirs == [] and from_files.commit == from_runs.commit != "unknown"
+    for fn in (agg.table1_markdown, agg.table1_csv):
+        assert fn(agg.table1(from_files)) == fn(agg.table1(from_runs))
+    md = agg.table1_markdown(agg.table1(from_files))
+    assert "| IQR of ORR, jetx | .050 to .250 |" in md and "| Follow NN | 1: -.100, 2: .200, 0: .300 |" in md
+    a = sweep_report(runs, out=tmp_path / "a.html")
+    b = sweep_report(results, out=tmp_path / "b.html")
+    assert a["table1"] == b["table1"] and a["counts"] == b["counts"]
+    assert Path(a["paths"]["table1_md"]).read_text() == Path(b["paths"]["table1_md"]).read_text()
+
+
+def test_truncated_and_foreign_commit_results_are_named_and_left_out(tmp_path, capsys):
+    runs = tmp_path / "study"
+    for seed, orr in enumerate([0.3, -0.1, 0.2, 0.4]):
+        _hand_run(runs, "chase", "nn", seed, orr, tau=0.8)
+    results = tmp_path / "results"
+    for run_dir in sorted((runs / "runs").iterdir()):
+        write_result(results, read_run(run_dir))
+    cut = results / "chase-nn-s1.json"
+    cut.write_text(cut.read_text()[:200])  # an interrupted copy
+    other = results / "chase-nn-s2.json"
+    d = json.loads(other.read_text())
+    d["commit"] = "0123456789abcdef"
+    other.write_text(json.dumps(d))
+    gone = results / "chase-nn-s3.json"
+    d = json.loads(gone.read_text())
+    del d["orr"]
+    gone.write_text(json.dumps(d))
+    (results / "notes.json").write_text('{"about": "not a result"}')
+    records, skipped, commit = read_results(results)
+    assert [r.name for r in records] == ["chase-nn-s0"] and commit == records[0].commit
+    assert [s.split(":")[0] for s in skipped] == ["chase-nn-s1.json", "chase-nn-s3.json", "chase-nn-s2.json"]
+    assert "truncated" in skipped[0] and "missing orr" in skipped[1] and "0123456789abcdef" in skipped[2]
+    code, out, err = _cli(["sweep-report", str(results), "--out", str(tmp_path / "r.html")], capsys)
+    assert code == 0 and "| repeats, jetx (paper 10) | 1 |" in out
+    assert err.count("left out: chase-nn-s") == 3
+    only = read_results(results, commit="0123456789abcdef")[0]
+    assert [r.name for r in only] == ["chase-nn-s2"]
 
 
 def test_sweep_report_errors(tmp_path, capsys):
@@ -427,12 +486,21 @@ def test_tiny_sweep_killed_resumed_and_identical_on_another_backend(tiny):
     results = [json.loads((out / "runs" / n / "sweep_result.json").read_text()) for n in summary.executed]
     assert all(r["max_rss_mb"] > 50 and r["status"] == "finished" for r in results)
 
-    # 4. the report of the sweep: 2 repeats per cell, the paper beside it
-    result = agg.sweep_report(out)
+    # 4. every finished run left its results file, and they alone give the same report
+    files = sorted(p.name for p in (out / "results").glob("*-s*.json"))
+    assert files == sorted(f"{n}.json" for n in names) and (out / "results" / MANIFEST).is_file()
+    from_files = sweep_report(out / "results", out=root / "from-files.html", img=root / "img")
+    assert from_files["skipped"] == [] and sorted(p.name for p in (root / "img").glob("*.png")) == sorted(
+        f"tiny-fig{k}-{t}.png" for k in (4, 5) for t in ("chase", "follow"))
+
+    # 5. the report of the sweep: 2 repeats per cell, the paper beside it
+    result = sweep_report(out)
+    assert result["table1"] == from_files["table1"]
     assert "| repeats, jetx (paper 10) | 2 | 2 | 2 | 2 |" in result["table1"]
     assert "Follow NN" in result["table1"] and "Chase Tree (0-1)" in result["table1"]
     html = Path(result["paths"]["html"]).read_text()
     assert "Figure 4: learning curves" in html and "curves-chase" in html and "curves-follow" in html
+    assert "Figure 5: trajectories" in html and "traj-chase" in html
     lines = Path(result["paths"]["table1_csv"]).read_text().splitlines()
     assert len(lines) == 5 and all(math.isfinite(float(r.split(",")[4])) for r in lines[1:])
 
@@ -452,5 +520,5 @@ def test_tiny_sweep_with_calibrated_oracle_noise(tiny, capsys):
     assert prep["betas"] == [{"error_rate": 0.3, "gamma": 1.0, "epsilon": 0.0, "beta": beta}]
     with RunStore.open(root / "noisy" / "runs" / "chase-tree-s0") as store:
         assert store.config["train"]["beta"] == 0.0
-    result = agg.sweep_report(root / "noisy")
+    result = sweep_report(root / "noisy")
     assert result["varied"] == ["error_rate"]

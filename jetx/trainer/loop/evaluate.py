@@ -26,6 +26,14 @@ from jetx.trainer.loop.store import RunStore, store_path
 
 Progress = Callable[[str, int, int], None]
 
+# Features whose per-step series every evaluation rollout of the model agent keeps in the result (paper
+# Figure 5: trajectories of the final agents coloured by their regret; jetx.sweep draws it).
+SERIES_FEATURES: dict[str, tuple[str, ...]] = {
+    "follow": ("up_error", "dist"),
+    "chase": ("alt", "dist"),
+    "land": ("alt", "pitch_error", "abs_roll"),
+}
+
 
 def load_model(store: RunStore, update: int | None = None) -> Any:
     """The reward model of an update (default the last) of a training run."""
@@ -59,7 +67,9 @@ def evaluate_run(run: str | Path, rollouts: int = 100, fresh: bool = False,
             process holds the run.
 
     Returns:
-        {'orr', 'median_return_model', 'median_return_oracle', 'median_return_random', 'rollouts', ...}.
+        {'orr', 'median_return_model', 'median_return_oracle', 'median_return_random', 'rollouts',
+         'returns_model' and 'predicted_returns_model' (per rollout), 'series_model' (per rollout, the
+         per-step values of each of 'series_features', rounded to 1e-3), ...}.
     """
     from jetx.trainer.loop.lock import run_lock
     from jetx.trainer.loop.online import load_config
@@ -78,11 +88,20 @@ def evaluate_run(run: str | Path, rollouts: int = 100, fresh: bool = False,
         stored = store.artifact("reference")
         ref = ReferenceData.from_bytes(stored[0], f"{store.path} reference data") if stored else None
 
+    from jetx.trainer.flight.features import FEATURE_NAMES
+
+    cols = [FEATURE_NAMES.index(f) for f in SERIES_FEATURES[cfg.task]]
+    series: list[list[list[float]]] = []
+    predicted: list[float] = []
+
     def fly(agent: str, rm: Any = None) -> np.ndarray:
         out = []
         for k in range(rollouts):
-            out.append(fly_rollout(cfg.task, agent, k, cfg.planner, reward_model=rm,
-                                   dynamics=cfg.dynamics).oracle_return)
+            tr = fly_rollout(cfg.task, agent, k, cfg.planner, reward_model=rm, dynamics=cfg.dynamics)
+            out.append(tr.oracle_return)
+            if agent == "model":
+                series.append([np.round(tr.features[:, c], 3).tolist() for c in cols])
+                predicted.append(float(np.sum(np.asarray(rm.predict(tr.features), dtype=np.float64))))
             if progress is not None:
                 progress(agent, k + 1, rollouts)
         return np.array(out)
@@ -117,6 +136,9 @@ def evaluate_run(run: str | Path, rollouts: int = 100, fresh: bool = False,
         "dynamics_sha256": dyn_sha,
         "dynamics_changed_since_training": dyn_sha != trained_sha if trained_sha is not None else None,
         "returns_model": ret_model.tolist(),
+        "predicted_returns_model": predicted,
+        "series_features": list(SERIES_FEATURES[cfg.task]),
+        "series_model": series,
         "eval_s": time.perf_counter() - t0,
     }
     if save and not run_lock(store_path(run).parent).held():

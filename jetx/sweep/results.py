@@ -1,0 +1,223 @@
+"""Compact run results: one small JSON file per finished run, enough to rebuild a study's report alone.
+
+A run folder (its SQLite store) holds everything a run computed, 10-120 MB. A results file holds what
+the study's tables and figures read, a few tens of kB: the coordinates and full `TrainConfig`, the
+final evaluation (ORR, the three medians, every rollout's return and predicted return and the per-step
+series of `jetx.trainer.loop.evaluate.SERIES_FEATURES`), the final rank and reward correlation, leaves
+and 0-1 loss, every episode's online metrics (paper Figure 4), timings, and the git commit of the code
+that made the run. `jetx sweep` writes one per run as it finishes (``--results DIR``, default
+``OUT/results``), so a folder of them can be committed as a study goes and an interruption loses only
+the runs in flight; `jetx sweep-report DIR` builds the tables and figures from such a folder alone.
+
+File format (``format`` = RESULT_FORMAT, ``version`` = RESULT_VERSION): `RunRecord.to_dict` plus the
+format fields. Reading a folder (`read_results`) skips, and names, any file that is not a complete
+result (truncated, not JSON, another format, fields missing) and any result of another commit than
+the folder's (the commit most of its files share, or the one asked for), so results of different code
+are never mixed silently.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import Counter
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from jetx.errors import JetxError
+
+RESULT_FORMAT = "jetx.run-result"
+RESULT_VERSION = 1
+NOT_FACTORS = ("task", "model", "seed", "torch_threads", "dynamics", "annotator")
+# metric names of the learning-curve panels (jetx.viz.data.METRICS keys) -> the loop's metric keys
+_METRIC_KEYS = {"reward_corr": "eval_pearson", "rank_corr": "eval_kendall"}
+
+
+@dataclass
+class RunRecord:
+    """One run as the reports see it; from a run folder (`read_run`) or a results file (`from_dict`).
+
+    Attributes:
+        name, path: the run's name and where it was read from (run folder or results file).
+        task, model, seed: the grid coordinates.
+        settings: the TrainConfig settings that can vary in a study, plus 'error_rate'.
+        status: 'finished' or the store's status; episodes_done, episodes: progress and N_max.
+        orr, eval_rollouts: the final evaluation's oracle regret ratio and rollouts.
+        rank_corr, reward_corr, n_leaves, loss_01: the last episode's metrics.
+        wall_s, cpu_s, max_rss_mb: the sweep job's cost (None outside a sweep).
+        error: the sweep job's error, when it failed.
+        commit: git commit of the code that made the run ('unknown' if not recorded).
+        config: the full TrainConfig.
+        metrics: every episode's online metrics as columns {'episode': [...], key: [...]} (None where an
+            episode did not record a key).
+        evaluation: the final `jetx eval` result (medians, per-rollout returns, predicted returns and
+            feature series), or None.
+    """
+
+    name: str
+    path: str
+    task: str
+    model: str
+    seed: int
+    settings: dict[str, Any]
+    status: str
+    episodes_done: int
+    episodes: int
+    orr: float | None = None
+    eval_rollouts: int | None = None
+    rank_corr: float | None = None
+    reward_corr: float | None = None
+    n_leaves: int | None = None
+    loss_01: float | None = None
+    wall_s: float | None = None
+    cpu_s: float | None = None
+    max_rss_mb: float | None = None
+    error: str | None = None
+    commit: str = "unknown"
+    config: dict[str, Any] = field(default_factory=dict)
+    metrics: dict[str, list[Any]] = field(default_factory=dict)
+    evaluation: dict[str, Any] | None = None
+
+    @property
+    def complete(self) -> bool:
+        """Finished training and evaluated."""
+        return self.status == "finished" and self.orr is not None
+
+    @property
+    def group(self) -> str:
+        """Label that runs of the same kind share in learning curves: task and model."""
+        return f"{self.task} {self.model}"
+
+    def metric_series(self, key: str) -> tuple[np.ndarray, np.ndarray]:
+        """(episodes, values) of one online metric where it is a finite number (learning curves)."""
+        col = self.metrics.get(_METRIC_KEYS.get(key, key)) or []
+        eps = self.metrics.get("episode") or []
+        pairs = [(int(e), float(v)) for e, v in zip(eps, col)
+                 if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)]
+        return (np.array([e for e, _ in pairs], dtype=np.int64), np.array([v for _, v in pairs], dtype=np.float64))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The results-file form (JSON-able), with format, version and the file name's run name."""
+        d = asdict(self)
+        d.pop("path")
+        return {"format": RESULT_FORMAT, "version": RESULT_VERSION, **d}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], path: str) -> "RunRecord":
+        """Inverse of `to_dict`; JetxError naming `path` if `d` is not a complete result."""
+        if not isinstance(d, dict) or d.get("format") != RESULT_FORMAT:
+            raise JetxError(f"{path}: not a jetx run result")
+        if int(d.get("version", 0)) > RESULT_VERSION:
+            raise JetxError(f"{path}: run result version {d['version']} is newer than this jetx supports")
+        names = [f.name for f in fields(cls) if f.name != "path"]
+        missing = [n for n in names if n not in d]
+        if missing:
+            raise JetxError(f"{path}: incomplete run result (missing {', '.join(missing[:4])})")
+        return cls(path=path, **{n: d[n] for n in names})
+
+
+def _read_sweep_result(run_dir: Path, result_file: str) -> dict[str, Any]:
+    try:
+        data = json.loads((run_dir / result_file).read_text())
+        return data if isinstance(data, dict) else {}
+    except (OSError, json.JSONDecodeError):
+        return {}
+
+
+def _columns(rows: list[dict[str, Any]]) -> dict[str, list[Any]]:
+    keys: list[str] = []
+    for r in rows:
+        keys += [k for k in r if k not in keys]
+    return {k: [r.get(k) for r in rows] for k in keys}
+
+
+def read_run(run_dir: Path, eval_rollouts: int | None = None, result_file: str = "sweep_result.json") -> RunRecord:
+    """A `RunRecord` of one run folder (JetxError if it is not a readable training run).
+
+    `result_file` is the sweep job's result next to the store (timings, memory, error), if any.
+    """
+    from jetx.trainer.loop.evaluate import stored_evaluation
+    from jetx.trainer.loop.online import load_config
+    from jetx.trainer.loop.store import RunStore
+
+    with RunStore.open(run_dir, readonly=True) as store:
+        cfg = load_config(store)
+        done = len(store.online_episodes())
+        status = "finished" if store.status == "finished" and done >= cfg.episodes else store.status
+        ev = stored_evaluation(store, eval_rollouts)
+        if ev is None and eval_rollouts is not None:
+            ev = stored_evaluation(store)  # an evaluation at another size is better than none
+        rows = store.metrics()
+        sweep_meta = store.get_meta("sweep", {}) or {}
+        commit = str((store.versions or {}).get("jetx_commit", "unknown"))
+    last = rows[-1] if rows else {}
+    settings = {k: v for k, v in cfg.to_dict().items() if k not in NOT_FACTORS}
+    if sweep_meta.get("error_rate") is not None:
+        settings["error_rate"] = sweep_meta["error_rate"]
+    else:  # no target rate given: only a noiseless oracle has a known error rate
+        settings["error_rate"] = 0.0 if cfg.beta == 0 and cfg.epsilon == 0 else None
+    res = _read_sweep_result(run_dir, result_file)
+    return RunRecord(
+        name=run_dir.name, path=str(run_dir), task=cfg.task, model=cfg.model, seed=cfg.seed,
+        settings=settings, status=status, episodes_done=done, episodes=cfg.episodes,
+        orr=None if ev is None else ev.get("orr"), eval_rollouts=None if ev is None else ev.get("rollouts"),
+        rank_corr=last.get("eval_kendall"), reward_corr=last.get("eval_pearson"), n_leaves=last.get("n_leaves"),
+        loss_01=last.get("loss_01"), wall_s=res.get("wall_s"), cpu_s=res.get("cpu_s"),
+        max_rss_mb=res.get("max_rss_mb"), error=res.get("error") if res.get("status") == "failed" else None,
+        commit=commit, config=cfg.to_dict(), metrics=_columns(rows), evaluation=ev,
+    )
+
+
+def result_path(folder: str | Path, name: str) -> Path:
+    """Where the results file of run `name` lives in `folder`."""
+    return Path(folder) / f"{name}.json"
+
+
+def write_result(folder: str | Path, record: RunRecord) -> Path:
+    """Write `record` as ``folder/NAME.json`` atomically (a reader never sees half a file)."""
+    from jetx.sweep.worker import write_json
+
+    path = result_path(folder, record.name)
+    write_json(path, record.to_dict())
+    return path
+
+
+def is_results_folder(folder: str | Path) -> bool:
+    """Whether `folder` holds results files (and no run folders)."""
+    folder = Path(folder)
+    return folder.is_dir() and any(folder.glob("*.json")) and not any(folder.glob("*/run.sqlite")) \
+        and not (folder / "runs").is_dir()
+
+
+def read_results(folder: str | Path, commit: str | None = None) -> tuple[list[RunRecord], list[str], str | None]:
+    """Every complete results file of `folder` of one commit: (records, skipped 'FILE: why', commit).
+
+    The commit is `commit`, or the one most files share (ties: the alphabetically first file's).
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise JetxError(f"{folder}: no such folder")
+    records: list[RunRecord] = []
+    skipped: list[str] = []
+    for path in sorted(folder.glob("*.json")):
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            skipped.append(f"{path.name}: unreadable or truncated ({type(exc).__name__})")
+            continue
+        if isinstance(data, dict) and data.get("format") != RESULT_FORMAT:
+            continue  # another kind of JSON file (a manifest, a note): not a result, not reported
+        try:
+            records.append(RunRecord.from_dict(data, str(path)))
+        except (JetxError, TypeError) as exc:
+            skipped.append(f"{path.name}: {str(exc).split(': ', 1)[-1]}")
+    if commit is None and records:
+        counts = Counter(r.commit for r in records)
+        top = max(counts.values())
+        commit = next(r.commit for r in records if counts[r.commit] == top)
+    keep = [r for r in records if r.commit == commit]
+    skipped += [f"{Path(r.path).name}: made by commit {r.commit}, not {commit}" for r in records if r.commit != commit]
+    return keep, skipped, commit

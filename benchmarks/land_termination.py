@@ -32,7 +32,7 @@ from jetx.trainer.flight.tasks import fly_episode  # noqa: E402
 from jetx.trainer.loop.metrics import oracle_regret_ratio  # noqa: E402
 from jetx.trainer.loop.orr_reference import AGENT_CODES, ROLLOUT_SEED_BASE, load_reference  # noqa: E402
 from jetx.trainer.loop.online import TrainConfig, reference_settings  # noqa: E402
-from jetx.trainer.pets.agent import make_policy  # noqa: E402
+from jetx.trainer.pets.policies import make_policy  # noqa: E402
 from jetx.trainer.reward.fit import fit_reward_tree  # noqa: E402
 
 

@@ -489,9 +489,14 @@ def test_tiny_sweep_killed_resumed_and_identical_on_another_backend(tiny):
     # 4. every finished run left its results file, and they alone give the same report
     files = sorted(p.name for p in (out / "results").glob("*-s*.json"))
     assert files == sorted(f"{n}.json" for n in names) and (out / "results" / MANIFEST).is_file()
-    from_files = sweep_report(out / "results", out=root / "from-files.html", img=root / "img")
-    assert from_files["skipped"] == [] and sorted(p.name for p in (root / "img").glob("*.png")) == sorted(
-        f"tiny-fig{k}-{t}.png" for k in (4, 5) for t in ("chase", "follow"))
+    from jetx.viz.png import png_available
+
+    img = root / "img" if png_available() else None  # PNGs need kaleido or Chromium
+    from_files = sweep_report(out / "results", out=root / "from-files.html", img=img)
+    assert from_files["skipped"] == []
+    if img is not None:
+        assert sorted(p.name for p in img.glob("*.png")) == sorted(
+            f"tiny-fig{k}-{t}.png" for k in (4, 5) for t in ("chase", "follow"))
 
     # 5. the report of the sweep: 2 repeats per cell, the paper beside it
     result = sweep_report(out)

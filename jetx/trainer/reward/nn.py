@@ -32,8 +32,9 @@ negative rewards, the longer one under positive ones.
 Training cost: each minibatch gathers the transitions of the trajectories it touches, once per
 trajectory however many of its preferences name it, with no padding; the repeats of an absorbing
 failure's last transition (`jetx.trainer.flight.tasks.fly_episode`) go through the network once, with
-their count as a weight. The segment sums give the returns. Same function and gradients as a plain
-per-preference sum, ~2-4x less arithmetic (benchmarks/bench_nn.py, docs/training.md).
+their count as a weight. The segment sums give the returns. Same function and gradients as summing
+every row of both trajectories of every preference; the rows saved depend on the data (crashes,
+Land's early touchdowns; benchmarks/bench_nn.py, docs/training.md).
 
 Determinism: the initial weights come from ``seed`` alone (forked torch RNG, global state untouched); the
 minibatches come from the numpy generator passed to `update`. With the same thread count the same inputs

@@ -6,8 +6,10 @@ Usage:
 
 The shipped files are made at the default `TrainConfig` settings (100 oracle + 100 random rollouts, 100
 noisy evaluation trajectories, the paper's planner, the shipped dynamics). Re-run after changing the
-simulator, features, oracles, dynamics or planner: `jetx train` would otherwise notice the stale file
-(its replayed first rollouts no longer match) and rebuild it into the user's cache on first use.
+simulator, features, oracles, dynamics or planner. `jetx train` notices other dynamics weights (their
+sha256) and a changed simulator, task or oracle (the first random rollout no longer replays) and then
+rebuilds the data into the user's cache on first use; a changed planner it cannot notice (planned
+flights differ between CPUs anyway), so rebuilding after a planner change is up to you.
 """
 
 from __future__ import annotations

@@ -147,7 +147,7 @@ def test_missing_spec_and_bad_workers(tmp_path, capsys):
     spec = tmp_path / "s.toml"
     spec.write_text('[sweep]\nname="x"\ntasks=["chase"]\nmodels=["nn"]\nseeds=1\n')
     code, _, err = _cli(["sweep", str(spec), "--out", str(tmp_path / "o"), "--workers", "0"], capsys)
-    assert code == 2 and "--workers must be >= 1" in err
+    assert code == 2 and "'--workers'" in err and "valid: 1..1024" in err
 
 
 def test_output_folder_of_another_sweep_or_foreign_files(tmp_path, capsys):

@@ -58,6 +58,11 @@ from jetx.trainer.flight.trajectory import Trajectory
 
 FORMAT = "jetx.reference"
 FORMAT_VERSION = 1
+# What the oracle agent's planning means, as far as reference data depends on it: 1 scored every imagined
+# step; 2 scores nothing after a predicted success termination (Land's touchdown pass). Bump it when a
+# planner change alters what the oracle agent flies, so data made before is rebuilt (planned flights also
+# differ between CPUs at rounding level, so they cannot be replayed to find out).
+PLANNING_VERSION = 2
 ROLLOUT_SEED_BASE = 900_000_000  # initial conditions of reference / `jetx eval` rollouts
 EVALSET_SEED_BASE = 800_000_000  # initial conditions of the evaluation dataset
 AGENT_CODES = {"oracle": 0, "random": 1, "model": 2, "evalset": 3}
@@ -298,7 +303,8 @@ def build_reference(settings: ReferenceSettings, progress: Progress | None = Non
         eval_X=np.concatenate(feats), eval_traj=np.concatenate(owners),
         eval_oracle_rewards=np.concatenate(rewards), eval_noise=np.array(noise),
         info={"versions": versions(), "build_s": time.perf_counter() - t0, "created": time.time(),
-              "dynamics_sha256": dynamics_sha256(settings.task, settings.dynamics)},
+              "dynamics_sha256": dynamics_sha256(settings.task, settings.dynamics),
+              "planning_version": PLANNING_VERSION},
     )
 
 
@@ -325,6 +331,12 @@ def stale_reason(ref: ReferenceData) -> str | None:
     task = ref.settings.task
     now = dynamics_sha256(task, ref.settings.dynamics)
     then = ref.info.get("dynamics_sha256")
+    from jetx.trainer.flight.tasks import SUCCESS_TERMINATIONS
+
+    made = int(ref.info.get("planning_version", 1))
+    if SUCCESS_TERMINATIONS.get(task) is not None and made < PLANNING_VERSION:
+        return (f"its oracle agent planned with planning version {made}, before imagined rollouts ended at "
+                f"the task's predicted success (version {PLANNING_VERSION})")
     if now != then:
         return (f"it was made with dynamics weights {str(then)[:12]}, and the weights in use are "
                 f"{str(now)[:12]}")

@@ -85,3 +85,14 @@ def test_larger_data_serves_smaller_requests_by_prefix():
     # trajectory k's noise depends on k only, so prefixes of any size are the same trajectories
     assert evalset_noise(1.0, 0) == 0.0
     assert [round(evalset_noise(1.0, k), 3) for k in range(1, 5)] == [0.618, 0.236, 0.854, 0.472]
+
+
+def test_land_data_planned_before_predicted_termination_is_stale():
+    # Land's oracle agent flies differently once imagined rollouts stop at the predicted touchdown pass,
+    # so reference data made before that (no planning_version: 1) must be rebuilt, not trusted.
+    from jetx.trainer.loop.orr_reference import PLANNING_VERSION, ReferenceData, stale_reason
+
+    z = np.zeros(1)
+    old = ReferenceData(ReferenceSettings("land"), z, z, np.zeros((1, 30)), z.astype(int), z, z, info={})
+    why = stale_reason(old)
+    assert why is not None and "planning version 1" in why and PLANNING_VERSION >= 2

@@ -8,7 +8,7 @@ This flies rollout k = 0 .. n-1 of the evaluation seeds (`jetx.trainer.loop.orr_
 initial conditions and planner seeds) twice per agent, with the termination and with it switched off,
 on the shipped Land dynamics and the paper's planner, and reports the median oracle return of each and
 how many paired episodes improved. Agents: the oracle agent, and (unless --no-tree) a 0-1 reward tree
-fitted offline on the shipped reference data's evaluation trajectories with 1000 oracle preferences
+fitted offline on the shipped reference data's (jetx/assets/reference_land.npz, read as it is) evaluation trajectories with 1000 oracle preferences
 between random pairs of them; its ORR uses the reference data's oracle and random medians.
 Last line: one JSON object.
 """
@@ -30,8 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from jetx.trainer.flight.features import FEATURE_NAMES  # noqa: E402
 from jetx.trainer.flight.tasks import fly_episode  # noqa: E402
 from jetx.trainer.loop.metrics import oracle_regret_ratio  # noqa: E402
-from jetx.trainer.loop.orr_reference import AGENT_CODES, ROLLOUT_SEED_BASE, load_reference  # noqa: E402
-from jetx.trainer.loop.online import TrainConfig, reference_settings  # noqa: E402
+from jetx.trainer.loop.orr_reference import AGENT_CODES, ROLLOUT_SEED_BASE, ReferenceData, asset_path  # noqa: E402
 from jetx.trainer.pets.policies import make_policy  # noqa: E402
 from jetx.trainer.reward.fit import fit_reward_tree  # noqa: E402
 
@@ -65,7 +64,9 @@ def main() -> None:
     ap.add_argument("--no-tree", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    ref, _ = load_reference(reference_settings(TrainConfig(task="land")))
+    # the shipped file as it is: validating it would replay rollouts with today's planner, which the
+    # predicted termination changes on Land, and so rebuild it
+    ref = ReferenceData.from_bytes(asset_path("land").read_bytes(), str(asset_path("land")))
     agents = [("oracle", None)]
     if not args.no_tree:
         tree = offline_tree(ref, np.random.default_rng(0))

@@ -2,7 +2,8 @@
 
 Usage: python benchmarks/nn_inputs.py [--task chase] [--seeds 3] [--train 50] [--modes raw,running]
 
-Data: the shipped reference data's evaluation trajectories of the task (oracle agents with graded
+Data: the shipped reference data's evaluation trajectories of the task (jetx/assets/reference_TASK.npz,
+read as it is, not validated by replaying rollouts) (oracle agents with graded
 action noise, `jetx.trainer.loop.orr_reference`), split per seed into `--train` trajectories that
 arrive one per "episode" in a random order and the rest held out. As in the online loop, each new
 trajectory is compared with 5 uniformly drawn earlier ones (no pair twice) by the task's ideal oracle,
@@ -30,8 +31,8 @@ from scipy.stats import kendalltau
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from jetx.trainer.flight.features import FEATURE_NAMES  # noqa: E402
-from jetx.trainer.loop.online import TrainConfig, reference_settings  # noqa: E402
-from jetx.trainer.loop.orr_reference import load_reference  # noqa: E402
+from jetx.trainer.loop.online import TrainConfig  # noqa: E402
+from jetx.trainer.loop.orr_reference import ReferenceData, asset_path  # noqa: E402
 from jetx.trainer.reward.nn import NNConfig, NNRewardModel  # noqa: E402
 
 
@@ -93,7 +94,8 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     cfg = TrainConfig(task=args.task)
-    ref, origin = load_reference(reference_settings(cfg))
+    ref = ReferenceData.from_bytes(asset_path(args.task).read_bytes(), str(asset_path(args.task)))
+    origin = str(asset_path(args.task))
     load0 = os.getloadavg()[0]
     runs = []
     for mode in args.modes.split(","):

@@ -96,9 +96,9 @@ class TrainConfig:
             outputs; None picks the authors' choice per task: 'negative' for Land (whose rewards are all
             negative and whose episodes end early at touchdown, so the sign decides whether ending early
             looks good), 'positive' else.
-        nn_inputs: the NN's input scaling, `jetx.trainer.reward.nn.NNConfig.input_scaling`: 'raw' (the
-            authors'), 'running' (standardised on all data so far, at every update) or 'frozen'
-            (standardised on the first update's data); docs/training.md has the measurement.
+        nn_inputs: the NN's input scaling, `jetx.trainer.reward.nn.NNConfig.input_scaling`: 'running'
+            (standardised on all data so far, at every update; measured better, docs/training.md), 'raw'
+            (the authors') or 'frozen' (standardised on the first update's data).
         planner_horizon, planner_iterations, planner_candidates, planner_elites: PETS CEM settings
             (section "Model-based RL Algorithm": H = 10, 10 iterations, 20 candidates, 5 elites). Tests and
             quick looks may lower them; the reference data and `jetx eval` then use the same settings.
@@ -132,7 +132,7 @@ class TrainConfig:
     alpha: float = 2.5e-3
     max_leaves: int = 100
     return_sign: str | None = None
-    nn_inputs: str = "raw"
+    nn_inputs: str = "running"
     planner_horizon: int = 10
     planner_iterations: int = 10
     planner_candidates: int = 20

@@ -26,8 +26,9 @@ touchdown), and `predict` returns that. It keeps the planner's elite weights ``e
 scale as a reward tree's (whose return estimates are normalised the same way); training continues on
 the raw network. A positive rescale keeps every pairwise preference prediction; the common-sign shift
 keeps those between trajectories of equal length (every Follow and Chase pair: failures are padded to
-the step limit) and moves those between different lengths (Land's) in favour of the shorter one under
-negative rewards, the longer one under positive ones.
+the step limit); between different lengths (Land's) it adds one amount per step, so it can change them:
+afterwards every reward has the common sign, and under Land's negative one each extra step costs, as
+with the oracle's all-negative rewards.
 
 Training cost: each minibatch gathers the transitions of the trajectories it touches, once per
 trajectory however many of its preferences name it, with no padding; the repeats of an absorbing
@@ -76,7 +77,8 @@ class NNConfig:
         lr: Adam learning rate (paper: 3e-4).
         minibatches: gradient steps per update, M (paper: 100).
         batch_size: preferences per minibatch, B (paper: 32).
-        input_scaling: 'raw', 'running' or 'frozen' (module docstring; the authors: raw).
+        input_scaling: 'raw', 'running' or 'frozen' (module docstring; the authors: raw; 'running'
+            predicted held-out preferences better, docs/training.md).
         output_norm: shift and scale the outputs after every update (module docstring; the authors: on).
     """
 
@@ -86,7 +88,7 @@ class NNConfig:
     lr: float = 3e-4
     minibatches: int = 100
     batch_size: int = 32
-    input_scaling: str = "raw"
+    input_scaling: str = "running"
     output_norm: bool = True
 
     def __post_init__(self) -> None:

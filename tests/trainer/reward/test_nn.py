@@ -158,15 +158,18 @@ def test_output_normalisation_keeps_every_pairwise_preference_prediction(sign):
     np.testing.assert_array_equal(copy.predict(X), norm)
 
 
-def test_output_shift_favours_the_shorter_trajectory_under_negative_rewards():
+def test_output_shift_moves_predictions_between_trajectories_of_different_lengths():
     """Between trajectories of different lengths (Land's early touchdowns) the common-sign shift is not a
-    no-op: with every reward <= 0 a shorter trajectory gains by it, as with the oracle's rewards."""
+    no-op: it adds one amount per step, so a return moves with the trajectory's length; after it every
+    reward is <= 0 and each extra step costs, as with the oracle's all-negative rewards."""
     X, traj, a, b, p, *_ = problem(seed=3, n_traj=12, T=10, n_prefs=40)
     model = NNRewardModel(NAMES, seed=1, config=NNConfig(hidden=16, minibatches=5), output_sign="negative")
     model.update(X, traj, a, b, p, np.random.default_rng(0))
-    short = model.predict(X[:4]).sum() - model.raw_predict(X[:4]).sum() / model.out_scale
-    long = model.predict(X[:8]).sum() - model.raw_predict(X[:8]).sum() / model.out_scale
-    assert long < short < 0 and short == pytest.approx(-4 * model.out_shift / model.out_scale, rel=1e-4)
+    offset = model.predict(X) - model.raw_predict(X) / model.out_scale
+    np.testing.assert_allclose(offset, -model.out_shift / model.out_scale, rtol=1e-4, atol=1e-5)
+    assert model.out_shift != 0.0 and (model.predict(X) <= 1e-6).all()
+    short, long = model.predict(X[:4]).sum(), model.predict(X[:8]).sum()
+    assert long < short <= 0
 
 
 def test_absorbing_repeats_go_through_the_network_once_with_the_same_gradient():

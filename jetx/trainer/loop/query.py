@@ -17,8 +17,8 @@ preferences, N trajectories, n pairs asked for):
   (K drawn with replacement; each member's fit seeded from `rng`) and asks the pairs whose predicted
   order the members split over most evenly; among equal splits, the smallest mean return difference in
   units of its spread over members. Looks at the preferences and the trees' predicted returns of every
-  trajectory (including ones nobody compared). Costs `MEMBERS` tree fits (about 5 x 0.2-0.4 s at the
-  paper's scale, 200 trajectories and 1000 preferences) plus O(M x MEMBERS).
+  trajectory (including ones nobody compared). Costs `MEMBERS` tree fits plus O(M x MEMBERS): 2.2 s of
+  CPU for 10 pairs at the paper's scale, 200 trajectories and 1000 preferences (docs/results.md).
 * ``structure``: looks at the current tree, its leaves and thresholds, and at the preference graph.
   First, pairs that join two components of the graph (a trajectory in no preference counts as a component
   of its own): without a preference between two components their return estimates have no common scale.
@@ -30,20 +30,20 @@ preferences, N trajectories, n pairs asked for):
   trajectory is described by its timesteps in every leaf and in a band on either side of every threshold
   (the `BAND` share of the split node's timesteps nearest the threshold on that side), and a pair with
   count difference z scores z^T A^-1 z, A = lambda I + sum over answered preferences of w_k z_k z_k^T (high
-  for a pair contrasting a fragile leaf or a loose threshold). The score is w + TIE_BREAK v / (1 + v) for
-  that v. Pairs are picked one at a time, updating the components and A (Sherman-Morrison) after each, so a
+  for a pair contrasting a fragile leaf or a loose threshold). The score is w + TIE_BREAK v / (1 + v),
+  v = z^T A^-1 z. Pairs are picked one at a time, updating the components and A (Sherman-Morrison) after each, so a
   batch does not ask the same thing twice. Costs one tree fit when the caller has no current tree (the
   online loop and labelling sessions pass theirs), plus O(M C + C^3 + n M C) for C leaves and bands
-  (C <= 3 x leaves).
+  (C <= 3 x leaves): 0.9 s of CPU for 10 pairs at the paper's scale, fit included.
 
 Until some preference is strict (none answered yet, or ties only) no tree can be fitted, and the two
 model-based strategies ask `coverage` pairs instead: pairs of trajectories no preference has compared,
 at random, so the first round touches as many trajectories as possible.
 
-Every strategy also avoids putting one trajectory in many pairs of a batch: a trajectory appears at
-most ceil(2 n / N) + 1 times while other candidates remain (N = trajectories among the candidates), so
-with candidates that all share one trajectory (the online loop's new flight against earlier ones) this
-is just the ranking.
+The two model-based strategies also avoid putting one trajectory in many pairs of a batch: a
+trajectory appears at most ceil(2 n / N) + 1 times while other candidates remain (N = trajectories
+among the candidates), so with candidates that all share one trajectory (the online loop's new flight
+against earlier ones) this is just the ranking.
 """
 
 from __future__ import annotations

@@ -66,7 +66,7 @@ def test_report_picks_a_trajectory_when_none_is_chosen(runs, tmp_path):
         (["--traj", "77"], "trajectory 77 does not exist"),
         (["--out", "{tmp}/nowhere/r.html"], "folder {tmp}/nowhere does not exist"),
         (["--out", "{tmp}/r.svg"], "a report is an HTML file"),
-        (["--window", "0"], "--window must be at least 1"),
+        (["--window", "0"], "'--window': Input should be greater than or equal to 1 (valid: 1..100000)"),
     ],
 )
 def test_report_bad_input_is_one_line_and_exit_2(runs, tmp_path, capsys, extra, message):

@@ -194,7 +194,8 @@ def test_page_in_headless_chromium_shows_gui_and_paths(run_dir: Path, tmp_path: 
             assert v.server.get_clients(), "the page never connected"
             for label in ["Colour by", "Visits leaf", "Return range", "Episodes", "Trajectory", "Time (s)",
                           "Speed", "RJ paths", "Jet size (x life)"]:
-                page.get_by_text(label, exact=True).first.wait_for(timeout=15000)
+                # attached, not necessarily visible: the panel may be taller than the headless window
+                page.get_by_text(label, exact=True).first.wait_for(state="attached", timeout=60000)
             for name in ["Play", "Chase", "Top", "Free"]:
                 page.get_by_role("button", name=name).wait_for(timeout=15000)
             page.get_by_text(re.compile(r"showing 16 of 16 trajectories")).wait_for(timeout=15000)

@@ -284,8 +284,8 @@ def test_cli_fly_prints_a_table_and_writes_the_csv(tmp_path, capsys):
     "args, words",
     [
         (("fly", "--task", "dogfight"), "unknown task"),
-        (("fly", "--seed", "-1"), "seed must be in [0, 2**32)"),
-        (("fly", "--seed", str(2**32)), "seed must be in [0, 2**32)"),
+        (("fly", "--seed", "-1"), "'--seed': Input should be greater than or equal to 0 (valid: 0..4294967295)"),
+        (("fly", "--seed", str(2**32)), "'--seed': Input should be less than or equal to 4294967295 (valid: 0..4294967295)"),
         (("fly", "--policy", "aces"), "unknown policy"),
         (("fly", "--csv", "/nonexistent-dir/x.csv"), "cannot write CSV"),
     ],

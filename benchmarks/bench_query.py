@@ -53,12 +53,11 @@ BUDGETS = (50, 100, 150, 200, 250, 300, 400, 600, 800, 1000)
 
 def _fit(X: np.ndarray, traj: np.ndarray, a: np.ndarray, b: np.ndarray, p: np.ndarray, names: list[str],
          sign: str) -> Any:
-    from jetx.trainer.reward.fit import TreeFitWarning
-    from jetx.trainer.reward.tree import RewardTree
+    from jetx.trainer.reward.fit import TreeFitWarning, fit_reward_tree
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", TreeFitWarning)
-        return RewardTree.fit(X, traj, (a, b, p), feature_names=names, rng=0, return_sign=sign)
+        return fit_reward_tree(X, traj, a, b, p, feature_names=names, rng=0, return_sign=sign)
 
 
 def synthetic_split(seed: int, n_train: int = 200, n_test: int = 100) -> dict[str, Any]:

@@ -77,21 +77,28 @@ def fit_cmd(
     preferences: Path = typer.Option(..., "--preferences", help="Preferences CSV or Parquet: columns a, b, p "
                                      "(P(a preferred to b); 0.5 = tie) and optionally annotator."),
     out: Path = typer.Option(..., "--out", help="Where to write the tree JSON."),
-    split: str = typer.Option("0-1", "--split", help="Growth criterion: 0-1 (the paper's) or var (CART baseline)."),
-    alpha: float = typer.Option(2.5e-3, "--alpha", help="Pruning penalty per leaf on the fractional 0-1 loss."),
-    max_leaves: int = typer.Option(100, "--max-leaves", min=1, max=MAX_LEAVES, help="Leaf limit of growth."),
+    recipe: str = typer.Option("jetx", "--recipe", help="jetx (jetx's own: Bradley-Terry growth, linear leaves, "
+                               "size by cross-validation; best on unseen flights) or paper (the paper's, exactly)."),
+    split: Optional[str] = typer.Option(None, "--split", help="Paper recipe: growth criterion 0-1 (default) or "
+                                        "var (CART baseline, pruned on cross-entropy)."),
+    alpha: Optional[float] = typer.Option(None, "--alpha", help="Paper recipe: pruning penalty per leaf (default "
+                                          "0.0025 on the 0-1 loss, 0.005 on var's cross-entropy)."),
+    folds: Optional[int] = typer.Option(None, "--folds", help="Jetx recipe: cross-validation folds (default 5)."),
+    max_leaves: Optional[int] = typer.Option(None, "--max-leaves", min=1, max=MAX_LEAVES,
+                                             help="Leaf limit of growth (default 30 jetx, 100 paper)."),
     features: Optional[str] = typer.Option(None, "--features", help="Comma-separated feature columns "
                                            "(default: every numeric column besides traj and t)."),
-    seed: int = typer.Option(0, "--seed", min=0, max=SEED_MAX, help="Seed of the return-estimation start (the fit is deterministic)."),
-    sign: str = typer.Option("positive", "--sign", help="Common sign of the estimated returns: positive or "
-                             "negative (use negative when every reward is a penalty)."),
+    seed: int = typer.Option(0, "--seed", min=0, max=SEED_MAX, help="Seed of the fit (it is deterministic given it)."),
+    sign: str = typer.Option("auto", "--sign", help="Common sign of the estimated returns: auto (paper recipe: "
+                             "the sign with the lower held-out loss; jetx: learnt), positive or negative."),
     annotator: Optional[str] = typer.Option(None, "--annotator", help="Use only this annotator's preferences "
                                             "(one expert's tree; needs the annotator column)."),
 ) -> None:
     """Fit a reward tree to trajectories and pairwise preferences; print a summary and the tree's rules."""
     from jetx.trainer.reward.tabular import fit_command
 
-    fit_command(trajectories, preferences, out, split, alpha, max_leaves, features, seed, sign, annotator)
+    fit_command(trajectories, preferences, out, split, alpha, max_leaves, features, seed, sign, annotator, recipe,
+                folds)
 
 
 @app.command("score")
@@ -174,7 +181,8 @@ def pretrain_cmd(
 @app.command("train")
 def train_cmd(
     task: Optional[str] = typer.Option(None, "--task", help="follow, chase or land (default chase)."),
-    model: Optional[str] = typer.Option(None, "--model", help="tree (0-1 splits), tree-var, nn or oracle (default tree)."),
+    model: Optional[str] = typer.Option(None, "--model", help="tree (the paper's 0-1 tree), tree-var (variance "
+                                        "baseline), tree-var-01, tree-jetx (jetx's recipe), nn or oracle (default tree)."),
     episodes: Optional[int] = typer.Option(None, "--episodes", min=1, max=MAX_EPISODES, help="Online episodes N_max (default 200)."),
     prefs: Optional[int] = typer.Option(None, "--prefs", min=0, max=MAX_PREFS, help="Preference budget K_max (default 1000)."),
     seed: Optional[int] = typer.Option(None, "--seed", min=0, max=SEED_MAX, help="Run seed (default 0)."),
@@ -183,8 +191,10 @@ def train_cmd(
     beta: Optional[float] = typer.Option(None, "--beta", help="Oracle Bradley-Terry temperature (default 0)."),
     gamma: Optional[float] = typer.Option(None, "--gamma", help="Oracle myopic discount (default 1)."),
     epsilon: Optional[float] = typer.Option(None, "--epsilon", help="Oracle mistake probability (default 0)."),
-    alpha: Optional[float] = typer.Option(None, "--alpha", help="Tree size penalty per leaf (default 0.0025)."),
-    max_leaves: Optional[int] = typer.Option(None, "--max-leaves", min=1, max=MAX_LEAVES, help="Tree size limit (default 100)."),
+    alpha: Optional[float] = typer.Option(None, "--alpha", help="Tree size penalty per leaf (default 0.0025; "
+                                          "tree-var 0.005 on its cross-entropy; not for tree-jetx)."),
+    max_leaves: Optional[int] = typer.Option(None, "--max-leaves", min=1, max=MAX_LEAVES,
+                                             help="Tree size limit (default 100; tree-jetx 30)."),
     dynamics: Optional[str] = typer.Option(
         None, "--dynamics", help="Dynamics weights from jetx pretrain --out (default: the task's shipped ones)."),
     config: Optional[str] = typer.Option(

@@ -234,7 +234,8 @@ def explain_step(
     x = source.X[row]
     node = int(tree.apply_nodes(x[None, :])[0])
     leaf = int(tree.leaf_id[node])
-    reward = float(tree.value[node])
+    linear = tree.has_linear_leaves  # rewards then depend on x within a leaf
+    reward = float(tree.predict(x[None, :])[0]) if linear else float(tree.value[node])
     path_conds = tree.node_rule(node)
     index = {n: i for i, n in enumerate(tree.feature_names)}
     path = [PathTest(c, float(x[index[c.feature]])) for c in path_conds]
@@ -245,7 +246,7 @@ def explain_step(
         spreads = feature_spreads(source)
         found: list[Counterfactual] = []
         for other in tree.leaves():
-            r = tree.leaf_reward(other)
+            r = tree.leaf_reward_range(other)[1] if linear else tree.leaf_reward(other)
             if other == leaf or r <= reward:
                 continue
             n_better += 1
@@ -263,6 +264,10 @@ def explain_step(
             if landed != other:  # cannot happen for a consistent tree; never report an unchecked claim
                 notes.append(f"leaf {other}: the computed change landed in leaf {landed}; not shown")
                 continue
+            if linear:  # the reward at the changed point, which must itself be better
+                r = float(tree.predict(x2[None, :])[0])
+                if r <= reward:
+                    continue
             found.append(Counterfactual(other, r, r - reward, changes, landed))
         found.sort(key=lambda cf: (cf.distance, -cf.reward, cf.leaf))
         options = found[:max_options]

@@ -19,6 +19,7 @@ from typing import Any
 from jetx.explain.graph import preference_graph, record
 from jetx.explain.render import markdown_table, pct, signed, text_table
 from jetx.explain.source import ExplainSource
+from jetx.trainer.reward.export import leaf_text
 from jetx.trainer.reward.tree import Condition
 
 # A leaf is flagged fragile when its reward rests on one trajectory or on fewer timesteps than this:
@@ -63,6 +64,8 @@ class LeafTrace:
     fragile: list[str]
     header: str
     notes: list[str] = field(default_factory=list)
+    fitted: str | None = None  # how the reward was fitted when not by eq. reward_prediction (jetx recipe)
+    formula: str | None = None  # a linear leaf's reward, e.g. '2.1 - 0.03 x dist (dist 20..80)'
 
     @property
     def residual(self) -> float | None:
@@ -86,6 +89,8 @@ class LeafTrace:
             "residual": self.residual,
             "fragile": self.fragile,
             "notes": self.notes,
+            "fitted": self.fitted,
+            "formula": self.formula,
         }
 
     def _rows(self) -> list[list[str]]:
@@ -99,8 +104,14 @@ class LeafTrace:
 
     _HEADER = ["traj", "steps", "share", "g", "T", "g/T", "contribution", "without it", "won/lost"]
 
+    def _reward_text(self) -> str:
+        return signed(self.reward) if self.formula is None else f"{self.formula}, mean {signed(self.reward)}"
+
     def _equation_line(self) -> str:
         n = len(self.contributions)
+        if self.fitted is not None:
+            return (f"{self.fitted}; the {n} trajector{'y' if n == 1 else 'ies'} visiting the leaf "
+                    f"({self.total_steps} timestep{'s' * (self.total_steps != 1)}) and their g and records:")
         return (
             f"eq. reward_prediction: r = sum_i (n_i / N) * (g_i / T_i), N = {self.total_steps} "
             f"timestep{'s' * (self.total_steps != 1)} from {n} trajector{'y' if n == 1 else 'ies'}"
@@ -109,6 +120,8 @@ class LeafTrace:
     def _check_line(self) -> str:
         if not self.contributions:
             return "no training trajectory visits this leaf, so nothing to decompose"
+        if self.fitted is not None:
+            return "(the reward is not a time-weighted mean of g / T, so the contributions are not shown)"
         if self.contribution_sum is None:
             return "g unknown for some trajectories: the contributions cannot be summed"
         line = f"sum of contributions {signed(self.contribution_sum)} = leaf reward {signed(self.reward)}"
@@ -118,7 +131,7 @@ class LeafTrace:
 
     def to_text(self) -> str:
         """Plain text for a terminal."""
-        lines = [f"leaf {self.leaf} of {self.n_leaves}: reward {signed(self.reward)}   [{self.header}]"]
+        lines = [f"leaf {self.leaf} of {self.n_leaves}: reward {self._reward_text()}   [{self.header}]"]
         lines.append(f"rule: {_conj(self.rule)}")
         if [str(c) for c in self.path] != [str(c) for c in self.rule]:
             lines.append(f"path: {' -> '.join(str(c) for c in self.path)}")
@@ -132,7 +145,7 @@ class LeafTrace:
 
     def to_markdown(self) -> str:
         """Markdown for reports."""
-        lines = [f"### Leaf {self.leaf} of {self.n_leaves}: reward {signed(self.reward)}", "",
+        lines = [f"### Leaf {self.leaf} of {self.n_leaves}: reward {self._reward_text()}", "",
                  f"*{self.header}*", "", f"Rule: `{_conj(self.rule)}`", ""]
         if [str(c) for c in self.path] != [str(c) for c in self.rule]:
             lines += [f"Path: `{' -> '.join(str(c) for c in self.path)}`", ""]
@@ -166,7 +179,8 @@ def leaf_trace(source: ExplainSource, leaf: int) -> LeafTrace:
         T = source.length(tid)
         per_step = None if g is None or T == 0 else g / T
         raw.append((tid, n, g, T, per_step))
-    known = all(r[4] is not None for r in raw)
+    fitted = fitted_rewards(tree)
+    known = all(r[4] is not None for r in raw) and fitted is None
     S = sum(n * q for _, n, _, _, q in raw) if known else None  # sum of n_i * g_i / T_i
     contribs: list[LeafContribution] = []
     for tid, n, g, T, q in raw:
@@ -176,7 +190,7 @@ def leaf_trace(source: ExplainSource, leaf: int) -> LeafTrace:
         wins, losses, ties = record(G, tid)
         contribs.append(LeafContribution(
             traj=tid, n_steps=n, share=n / N if N else 0.0, g=g, length=T, per_step=q,
-            contribution=None if q is None else n / N * q, reward_without=without,
+            contribution=None if q is None or fitted is not None else n / N * q, reward_without=without,
             wins=wins, losses=losses, ties=ties,
         ))
     # most influential first: the largest share of the reward, then the most timesteps, then the id
@@ -185,19 +199,32 @@ def leaf_trace(source: ExplainSource, leaf: int) -> LeafTrace:
     return LeafTrace(
         leaf=leaf, n_leaves=tree.n_leaves, reward=tree.leaf_reward(leaf), rule=tree.simplified_rule(leaf),
         path=tree.rule(leaf), total_steps=N, contributions=contribs,
-        contribution_sum=total, fragile=fragility(visits), header=source.header(),
-        notes=list(source.notes),
+        contribution_sum=total, fragile=fragility(visits, by_equation=fitted is None), header=source.header(),
+        notes=list(source.notes), fitted=fitted, formula=leaf_text(tree, leaf)[2:] if tree.is_linear(leaf) else None,
     )
 
 
-def fragility(visits: dict[int, int]) -> list[str]:
-    """Why a leaf's reward is fragile (empty list when it is not)."""
+def fitted_rewards(tree: Any) -> str | None:
+    """How a tree's leaf rewards were made when not by eq. reward_prediction (None: by it)."""
+    fi = tree.fit_info if isinstance(tree.fit_info, dict) else {}
+    if fi.get("recipe") != "jetx":
+        return None
+    ridge = fi.get("settings", {}).get("ridge")
+    return ("jetx recipe: all leaf rewards are fitted jointly to the preferences (Bradley-Terry on the "
+            f"predicted returns{f', ridge {ridge:g}' if ridge is not None else ''})")
+
+
+def fragility(visits: dict[int, int], by_equation: bool = True) -> list[str]:
+    """Why a leaf's reward is fragile (empty list when it is not); `by_equation`: the reward was made by
+    eq. reward_prediction (else fitted to the preferences, jetx recipe)."""
     N = sum(visits.values())
     reasons: list[str] = []
     if N == 0:
         return ["no training timesteps: its reward is not backed by any trajectory"]
     if len(visits) == 1:
-        reasons.append(f"only 1 trajectory ({next(iter(visits))}): the reward is that trajectory's g / T")
+        reasons.append(f"only 1 trajectory ({next(iter(visits))}): "
+                       + ("the reward is that trajectory's g / T" if by_equation
+                          else "the reward rests on that trajectory's preferences alone"))
     if N < FRAGILE_MIN_STEPS:
         reasons.append(f"only {N} timestep{'s' * (N != 1)}")
     if len(visits) > 1:

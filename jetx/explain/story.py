@@ -45,8 +45,10 @@ class Segment:
     path_nodes: list[int]  # node ids root -> leaf
     path: list[Condition]  # the tests on that path, as the tree makes them
     rule: list[Condition]  # the same, simplified (one bound per feature side)
-    reward: float  # per step
+    reward: float  # per step (for a linear leaf: the mean over the segment's steps)
     oracle_total: float | None
+    formula: str | None = None  # a linear leaf's reward, e.g. '2.1 - 0.03 x dist'
+    step_total: float | None = None  # a linear leaf's summed rewards over the segment
 
     @property
     def steps(self) -> int:
@@ -54,13 +56,14 @@ class Segment:
 
     @property
     def total(self) -> float:
-        return self.reward * self.steps
+        return self.step_total if self.step_total is not None else self.reward * self.steps
 
     def to_dict(self) -> dict[str, Any]:
         return {
             "t_start": self.t_start, "t_end": self.t_end, "steps": self.steps, "leaf": self.leaf,
             "path": [str(c) for c in self.path], "rule": [str(c) for c in self.rule],
             "reward": self.reward, "total": self.total, "oracle_total": self.oracle_total,
+            "formula": self.formula,
         }
 
 
@@ -119,7 +122,11 @@ class Story:
         return out
 
     def _leaf_text(self, seg: Segment) -> str:
-        text = f"{step_range(seg.t_start, seg.t_end)}  leaf {seg.leaf}  reward {signed(seg.reward)} x {seg.steps}"
+        text = f"{step_range(seg.t_start, seg.t_end)}  leaf {seg.leaf}  reward "
+        if seg.formula is not None:
+            text += f"{seg.formula}: mean {signed(seg.reward)} x {seg.steps}"
+        else:
+            text += f"{signed(seg.reward)} x {seg.steps}"
         text += f" = {signed(seg.total)}"
         if seg.oracle_total is not None:
             text += f"  (oracle {signed(seg.oracle_total)})"
@@ -235,9 +242,16 @@ def story(source: ExplainSource, traj_id: int) -> Story:
         node = int(nodes[r0])
         leaf = int(leaves[r0])
         oracle = None if source.oracle is None else float(np.sum(source.oracle[rows[r0 : r1 + 1]]))
+        formula = step_total = None
+        reward = float(tree.value[node])
+        if tree.is_linear(leaf):
+            formula = tree.leaf_formula(leaf)
+            step_total = float(np.sum(tree.predict(source.X[rows[r0 : r1 + 1]])))
+            reward = step_total / (r1 - r0 + 1)
         segs.append(Segment(
             t_start=t0, t_end=t1, leaf=leaf, path_nodes=tree.path(node), path=tree.node_rule(node),
-            rule=tree.simplified_rule(leaf), reward=float(tree.value[node]), oracle_total=oracle,
+            rule=tree.simplified_rule(leaf), reward=reward, oracle_total=oracle, formula=formula,
+            step_total=step_total,
         ))
     return Story(
         traj=int(traj_id), task=source.task, length=len(rows), segments=segs, g=source.g.get(int(traj_id)),

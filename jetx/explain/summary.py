@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from jetx.explain.leaf import fragility
+from jetx.explain.leaf import fitted_rewards, fragility
 from jetx.explain.source import ExplainSource
 from jetx.trainer.reward.tree import format_threshold
 from jetx.trainer.reward.export import export_text
@@ -201,7 +201,8 @@ def tree_summary(source: ExplainSource) -> TreeSummary:
                 threshold=float(tree.threshold[node]), n_left=int(counts[tree.left[node]]),
                 n_right=int(counts[tree.right[node]]),
             ))
-    fragile = {leaf: r for leaf in tree.leaves() if (r := fragility(source.visits[leaf]))}
+    by_equation = fitted_rewards(tree) is None
+    fragile = {leaf: r for leaf in tree.leaves() if (r := fragility(source.visits[leaf], by_equation))}
     corr, n_corr = None, 0
     if source.oracle is not None and source.has_data:
         mask = np.isin(source.traj, source.train_ids)

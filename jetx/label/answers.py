@@ -32,6 +32,7 @@ from jetx.errors import JetxError
 from jetx.label.queue import Request, pair_key
 from jetx.trainer.loop.annotators import ANY_HUMAN, check_annotator
 from jetx.trainer.loop.query import FitSettings, QueryData
+from jetx.trainer.reward.presets import TREE_MODELS
 from jetx.trainer.loop.store import RunStore
 from jetx.trainer.flight.trajectory import Trajectory
 
@@ -288,8 +289,8 @@ def query_data(store: RunStore, annotator: str) -> QueryData:
     config = store.config if isinstance(store.config, dict) else {}
     train = config.get("train") if isinstance(config.get("train"), dict) else {}
     sign = train.get("return_sign") or ("negative" if config.get("task") == "land" else "positive")
-    fit = FitSettings("var" if train.get("model") == "tree-var" else "0-1", float(train.get("alpha", 2.5e-3)),
-                      int(train.get("max_leaves", 100)), str(sign))
+    model = train.get("model") if train.get("model") in TREE_MODELS else "tree"
+    fit = FitSettings.of_model(model, train.get("alpha"), train.get("max_leaves"), str(sign))
     if X.shape[0] == 0:
         X = np.zeros((0, len(FEATURE_NAMES)))
     return QueryData(X, traj, np.array([r[0] for r in rows], dtype=np.int64),

@@ -44,8 +44,9 @@ PAPER_TABLE1: dict[tuple[str, str], tuple[float, float]] = {
 }
 PAPER_REPEATS = 10
 TASK_ORDER = ("follow", "chase", "land")
-MODEL_ORDER = ("nn", "tree", "tree-var", "oracle")
-MODEL_LABELS = {"nn": "NN", "tree": "Tree (0-1)", "tree-var": "Tree (var)", "oracle": "Oracle"}
+MODEL_ORDER = ("nn", "tree", "tree-var", "tree-var-01", "tree-jetx", "oracle")
+MODEL_LABELS = {"nn": "NN", "tree": "Tree (0-1)", "tree-var": "Tree (var)", "tree-var-01": "Tree (var, 0-1 pruned)",
+                "tree-jetx": "Tree (jetx recipe)", "oracle": "Oracle"}
 # Settings in the order the reports show them (the paper's four studies first); others follow.
 FACTOR_ORDER = ("prefs", "episodes", "error_rate", "gamma", "beta", "alpha", "epsilon", "max_leaves", "query")
 FACTOR_LABELS = {"prefs": "preferences K_max", "episodes": "trajectories N_max",

@@ -6,7 +6,7 @@ Example (the paper's sensitivity study is ``sweeps/sensitivity.toml``)::
     name = "sensitivity"            # identifies the sweep; an output folder holds one sweep
     description = "Figure 6"        # optional, free text
     tasks = ["follow", "chase", "land"]
-    models = ["nn", "tree"]         # tree (0-1 splits), tree-var, nn, oracle
+    models = ["nn", "tree"]         # tree (0-1 splits), tree-var, tree-var-01, tree-jetx, nn, oracle
     seeds = 5                       # 5 -> seeds 0..4, or an explicit list [0, 3, 7]
     eval_rollouts = 100             # `jetx eval` episodes per run (ORR)
     mode = "one-at-a-time"          # or "grid" (the full cartesian product of [vary])
@@ -56,6 +56,18 @@ def _train_fields() -> dict[str, Any]:
     from jetx.trainer.loop.online import TrainConfig
 
     return {f.name: getattr(TrainConfig(), f.name) for f in fields(TrainConfig)}
+
+
+def _field_kind(key: str) -> type:
+    """The value type of a TrainConfig field: its default's, or for a None default its annotation's
+    (``float | None`` -> float; str otherwise)."""
+    from jetx.trainer.loop.online import TrainConfig
+
+    default = _train_fields()[key]
+    if default is not None:
+        return type(default)
+    annotation = str(next(f.type for f in fields(TrainConfig) if f.name == key))
+    return {"float": float, "int": int}.get(annotation.split("|")[0].strip(), str)
 
 
 def setting_names() -> list[str]:
@@ -244,19 +256,18 @@ def _check_setting(where: str, table: str, key: str, value: Any) -> Any:
         if not (value == 0.0 or 0.0 < value < 0.5):
             raise JetxError(f"{where}: [{table}] error_rate must be 0 or lie in (0, 0.5), got {value}")
         return value
-    default = _train_fields()[key]
-    if isinstance(default, bool):
+    kind = _field_kind(key)
+    if kind is bool:
         ok = isinstance(value, bool)
-    elif isinstance(default, int):
+    elif kind is int:
         ok = isinstance(value, int) and not isinstance(value, bool)
-    elif isinstance(default, float):
+    elif kind is float:
         ok = isinstance(value, (int, float)) and not isinstance(value, bool)
         value = float(value) if ok else value
     else:  # str | None fields: dynamics, return_sign
         ok = isinstance(value, str)
     if not ok:
-        kind = type(default).__name__ if default is not None else "str"
-        raise JetxError(f"{where}: [{table}] {key} must be of type {kind}, got {value!r}")
+        raise JetxError(f"{where}: [{table}] {key} must be of type {kind.__name__}, got {value!r}")
     return value
 
 

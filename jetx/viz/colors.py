@@ -14,7 +14,7 @@ from __future__ import annotations
 import colorsys
 import math
 from dataclasses import dataclass
-from typing import Iterable, Sequence
+from typing import Any, Iterable, Sequence
 
 import numpy as np
 from plotly.colors import sample_colorscale
@@ -138,6 +138,20 @@ def reward_text(value: float) -> str:
     """A reward for labels: three significant digits with an explicit sign ('+3.12', '-0.05')."""
     text = format_number(value, 3)
     return text if text.startswith("-") or text == "0" else "+" + text
+
+
+def leaf_reward_text(tree: Any, leaf: int) -> str:
+    """A leaf's reward for labels: reward_text of a constant leaf, '2.1 - 0.03 x dist' of a linear one."""
+    return tree.leaf_formula(leaf, 3) if tree.is_linear(leaf) else reward_text(tree.leaf_reward(leaf))
+
+
+def leaf_clip_text(tree: Any, leaf: int) -> str | None:
+    """'dist 20..80, alt 50..90': the ranges a linear leaf's features are fitted on and clipped to; None
+    for a constant leaf."""
+    clips = tree.leaf_clips(leaf)
+    if not clips:
+        return None
+    return ", ".join(f"{name} {format_number(lo, 3)}..{format_number(hi, 3)}" for name, lo, hi in clips)
 
 
 def leaves_text(n: int) -> str:

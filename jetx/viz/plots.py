@@ -30,7 +30,7 @@ from plotly.colors import qualitative, sample_colorscale
 from plotly.subplots import make_subplots
 
 from jetx.errors import JetxError
-from jetx.viz.colors import REGRET_COLORSCALE, RewardScale, format_number, reward_text
+from jetx.viz.colors import REGRET_COLORSCALE, RewardScale, format_number, leaf_reward_text, reward_text
 from jetx.viz.data import METRICS, RunData, load_run, parse_features
 from jetx.viz.trees import feature_subtree
 
@@ -402,7 +402,8 @@ def partition_plot(
             x=[lx, hx, hx, lx, lx], y=[ly, ly, hy, hy, ly], mode="lines", fill="toself",
             fillcolor=scale.css(val, 0.55), line=dict(color="rgba(60, 60, 60, 0.9)", width=1),
             hoveron="fills", name=f"leaf {leaf}", showlegend=False,
-            text=f"leaf {leaf} ({kind})<br>{rule}<br>reward {reward_text(val)}{counts}", hoverinfo="text",
+            text=f"leaf {leaf} ({kind})<br>{rule}<br>reward {leaf_reward_text(sub.tree, leaf)}{counts}",
+            hoverinfo="text",
         ))
         fig.add_annotation(x=(lx + hx) / 2, y=(ly + hy) / 2, text=f"<b>{leaf}</b>", showarrow=False,
                            font=dict(size=14, color="#111111"), bgcolor="rgba(255, 255, 255, 0.75)",

@@ -20,8 +20,9 @@ import graphviz
 import numpy as np
 
 from jetx.errors import JetxError
-from jetx.trainer.reward.tree import LeafProvenance, RewardTree
-from jetx.viz.colors import RewardScale, leaves_text, reward_text, threshold_labels
+from jetx.trainer.reward.tree import LeafProvenance, LinearLeaves, RewardTree
+from jetx.viz.colors import (RewardScale, leaf_clip_text, leaf_reward_text, leaves_text, reward_text,
+                             threshold_labels)
 
 FORMATS = ("svg", "pdf", "png", "dot")
 DOT_INSTALL_HINT = (
@@ -151,7 +152,13 @@ def feature_subtree(tree: RewardTree, features: Sequence[str]) -> Subtree:
         return new
 
     add(0)
-    cut = RewardTree(tree.feature_names, feat, thr, left, right, value)
+    # leaves kept as they are keep their linear reward; collapsed ones are constant
+    lin = LinearLeaves.constant(len(feat), tree.linear.feature.shape[1])
+    for new, orig in enumerate(origin):
+        if feat[new] < 0 and new not in node_collapsed:
+            for name in ("feature", "slope", "centre", "low", "high"):
+                getattr(lin, name)[new] = getattr(tree.linear, name)[orig]
+    cut = RewardTree(tree.feature_names, feat, thr, left, right, value, linear=lin)
     # Leaf numbers exist only once the cut tree is built; translate the per-node records to them.
     cut.provenance = {int(cut.leaf_id[n]): p for n, p in node_prov.items()}
     return Subtree(
@@ -244,7 +251,10 @@ def tree_graph(
             srcs = sub.source_leaves[leaf]
             lines.append(html.escape(f"{len(srcs)} leaves merged: {_leaf_range_text(srcs)}"))
         else:
-            lines.append(f"r = {reward_text(val)}")
+            lines.append(html.escape(f"r = {leaf_reward_text(t, leaf)}"))
+            clip = leaf_clip_text(t, leaf)
+            if clip:
+                lines.append(html.escape(f"({clip})"))
             if sub is not None:
                 lines.append(html.escape(_leaf_range_text(sub.source_leaves[leaf])))
         counts = _counts_text(t.provenance.get(leaf))
@@ -254,7 +264,8 @@ def tree_graph(
         label = "<" + "<BR/>".join(f'<FONT COLOR="{ink}">{ln}</FONT>' for ln in lines) + ">"
         g.node(nid, label=label, shape="box", style="filled,dashed" if collapsed else "filled,rounded",
                fillcolor=fill, color="#222222" if collapsed else fill, penwidth="1.4" if collapsed else "1",
-               id=nid, tooltip=f"leaf {leaf}: reward {val:.6g}")
+               id=nid, tooltip=f"leaf {leaf}: reward {val:.6g}" if not t.is_linear(leaf) else
+               f"leaf {leaf}: reward {t.leaf_formula(leaf, 6)} ({leaf_clip_text(t, leaf)}), mean {val:.6g}")
     if legend:
         g.node(f"{graph_id}_legend", label=_legend_label(scale), shape="plain", id=f"{graph_id}_legend")
         with g.subgraph() as s:  # the legend sits on the root's rank, beside it

@@ -27,6 +27,7 @@ import socket
 import sys
 import threading
 import time
+from html import escape as html_escape
 from pathlib import Path
 from types import FrameType
 from typing import Any, Callable
@@ -34,6 +35,7 @@ from typing import Any, Callable
 import numpy as np
 
 from jetx.errors import JetxError
+from jetx.viz.colors import leaf_reward_text
 from jetx.viz.glb import line_segments_glb, srgb_to_linear
 from jetx.viz.mesh import JET_LENGTH_M, jet_mesh
 from jetx.viz.colors import hex_color, leaf_color, return_colors
@@ -405,7 +407,8 @@ class Viewer:
             tree = self.run.tree
             rows = []
             for leaf in range(1, self.run.n_leaves + 1):
-                reward = f"{tree.leaf_reward(leaf):+.2f}" if tree is not None else ""
+                reward = "" if tree is None else html_escape(
+                    leaf_reward_text(tree, leaf) if tree.is_linear(leaf) else f"{tree.leaf_reward(leaf):+.2f}")
                 rows.append(
                     f'<span style="display:inline-block;width:0.9em;height:0.9em;background:{hex_color(leaf_color(leaf))};'
                     f'margin-right:0.3em;vertical-align:middle"></span>{leaf}&nbsp;{reward}'

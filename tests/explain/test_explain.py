@@ -486,3 +486,43 @@ def test_run_update_before_any_preference(tmp_path):
     tr = leaf_trace(s, 1)
     assert {c.traj: c.n_steps for c in tr.contributions} == {10: 4} and tr.contribution_sum is None
     assert "no preferences yet" in tr.to_text()
+
+
+# -- trees of jetx's recipe: leaf rewards fitted to the preferences, linear leaves -------------------
+
+
+def _linear_source():
+    """The fixture with leaf 4 made linear in dist: 2 + 0.1 (clip(dist, 80, 85) - 82.5), fitted by jetx."""
+    from jetx.explain.source import make_preferences, source_from_arrays
+    from jetx.trainer.reward.tree import LinearLeaves
+
+    t = fx.make_tree()
+    lin = LinearLeaves.constant(t.n_nodes)
+    node = t.leaf_node(4)
+    lin.feature[node, 0], lin.slope[node, 0], lin.centre[node, 0] = 1, 0.1, 82.5
+    lin.low[node, 0], lin.high[node, 0] = 80.0, 85.0
+    tree = RewardTree(t.feature_names, t.feature, t.threshold, t.left, t.right, t.value, provenance=t.provenance,
+                      fit_info={**t.fit_info, "recipe": "jetx", "settings": {"ridge": 0.01}}, linear=lin)
+    X, traj, oracle = fx.arrays()
+    a, b, p, who = zip(*fx.PREFS)
+    return source_from_arrays(tree, X, traj, make_preferences(a, b, p, who), oracle=oracle, task="chase",
+                              origin="fixture")
+
+
+def test_fitted_and_linear_leaves_are_explained_as_such():
+    s = _linear_source()
+    tr = leaf_trace(s, 4)
+    text = tr.to_text()
+    assert "fitted jointly to the preferences" in text and "ridge 0.01" in text
+    assert tr.contribution_sum is None and tr.residual is None
+    assert "reward -6.25 + 0.1 x dist (dist 80..85), mean +2.00" in text
+    # trajectory 10 flies leaf 4 at dist 80 and 85: rewards 1.75 and 2.25, summed 4.0
+    st = story(s, 10)
+    seg = st.segments[0]
+    assert seg.leaf == 4 and seg.formula == "-6.25 + 0.1 x dist" and seg.total == pytest.approx(4.0)
+    assert "reward -6.25 + 0.1 x dist: mean +2.00 x 2 = +4.00" in st.to_text()
+    assert st.predicted_return == pytest.approx(float(np.sum(s.tree.predict(s.X[s.rows(10)]))))
+    # counterfactuals compare predicted rewards at the changed point
+    ex = explain_step(s, 10, 0)
+    assert ex.reward == pytest.approx(1.75)
+    assert all(cf.reward > 1.75 for cf in ex.options)

@@ -144,23 +144,28 @@ def test_tree_json_finds_the_inputs_jetx_fit_recorded(run_dir, capsys):
 
 def test_jetx_fit_output_is_explained_exactly(run_dir, capsys):
     _write_files(run_dir, shuffle=False)
-    with pytest.raises(SystemExit) as exc:
-        main(["fit", "--trajectories", "T.csv", "--preferences", "P.csv", "--out", "fitted.json",
-              "--features", "alt,dist,speed"])
-    assert exc.value.code in (0, None)
+    for recipe in ("paper", "jetx"):
+        with pytest.raises(SystemExit) as exc:
+            main(["fit", "--trajectories", "T.csv", "--preferences", "P.csv", "--out", f"{recipe}.json",
+                  "--features", "alt,dist,speed", "--recipe", recipe])
+        assert exc.value.code in (0, None)
     capsys.readouterr()
     from jetx.explain import leaf_trace, load_source
     from jetx.trainer.reward.tree import RewardTree
 
-    n = RewardTree.load("fitted.json").n_leaves
+    n = RewardTree.load("paper.json").n_leaves
     for leaf in range(1, n + 1):
-        code, out, err = jetx(capsys, "fitted.json", "--leaf", str(leaf), "--json")
+        code, out, err = jetx(capsys, "paper.json", "--leaf", str(leaf), "--json")
         assert code == 0, err
         d = json.loads(out)
         assert abs(d["residual"]) < 1e-9 and d["n_trajectories"] >= 1
-    src = load_source("fitted.json")  # inputs found through fit_info
+    src = load_source("paper.json")  # inputs found through fit_info
     assert src.has_data and len(src.prefs) == len(fx.PREFS)
     assert leaf_trace(src, 1).contribution_sum == pytest.approx(src.tree.leaf_reward(1))
+    # the jetx recipe's rewards are fitted to the preferences: the trace says so and claims no sum
+    code, out, err = jetx(capsys, "jetx.json", "--leaf", "1")
+    assert code == 0, err
+    assert "fitted jointly to the preferences" in out and "residual" not in out
 
 
 @pytest.mark.parametrize("content, message", [

@@ -88,7 +88,7 @@ def test_one_at_a_time_expansion_shares_the_base_point(tmp_path):
     assert all(p.config().torch_threads == 1 for p in plans)
 
 
-@pytest.mark.parametrize("name, runs", [("table1", 90), ("sensitivity", 480), ("tiny", 8), ("land-mini", 18),
+@pytest.mark.parametrize("name, runs", [("table1", 120), ("sensitivity", 480), ("tiny", 8), ("land-mini", 18),
                                        ("query", 60), ("query-mini", 12)])
 def test_shipped_specs_expand_to_the_papers_studies(name, runs, capsys):
     path = Path(__file__).resolve().parents[2] / "sweeps" / f"{name}.toml"

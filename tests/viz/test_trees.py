@@ -244,3 +244,19 @@ def test_update_on_a_tree_json_is_refused(tmp_path):
     RewardTree.single_leaf(FEATURE_NAMES, 1.0).save(str(tmp_path / "t.json"))
     with pytest.raises(JetxError, match="--update applies to runs only"):
         render_tree(tmp_path / "t.json", update=1)
+
+
+def test_linear_leaves_show_their_formula_and_survive_the_subtree():
+    from jetx.trainer.reward.tree import LinearLeaves
+
+    # alt < 50: leaf 1 (constant); else dist < 43.3: leaf 2 (constant) / leaf 3 linear in dist
+    lin = LinearLeaves.constant(5)
+    lin.feature[4, 0], lin.slope[4, 0], lin.centre[4, 0], lin.low[4, 0], lin.high[4, 0] = 0, -0.1, 60.0, 43.3, 80.0
+    tree = RewardTree(["dist", "alt"], [1, -1, 0, -1, -1], [50.0, np.nan, 43.3, np.nan, np.nan],
+                      [1, -1, 3, -1, -1], [2, -1, 4, -1, -1], [0.0, -9.4, 1.0, 2.0, 0.5], linear=lin)
+    dot = tree_graph(tree).source
+    assert "r = 6.5 - 0.1 x dist" in dot and "(dist 43.3..80)" in dot and "r = +2" in dot
+    sub = feature_subtree(tree, ["alt", "dist"])
+    assert sub.tree.is_linear(3) and sub.tree.leaf_formula(3) == tree.leaf_formula(3)
+    X = np.array([[70.0, 60.0], [10.0, 60.0], [30.0, 10.0]])
+    assert np.array_equal(sub.tree.predict(X), tree.predict(X))

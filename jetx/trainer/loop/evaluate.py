@@ -39,10 +39,11 @@ SERIES_FEATURES: dict[str, tuple[str, ...]] = {
 def load_model(store: RunStore, update: int | None = None) -> Any:
     """The reward model of an update (default the last) of a training run."""
     from jetx.trainer.loop.online import load_config
+    from jetx.trainer.reward.presets import TREE_MODELS
 
     cfg = load_config(store)
     up = store.update(update)
-    if cfg.model in ("tree", "tree-var"):
+    if cfg.model in TREE_MODELS:
         return store.reward_tree(up.number)
     if cfg.model == "nn":
         from jetx.trainer.reward.nn import NNRewardModel

@@ -6,7 +6,9 @@ All functions are pure and take plain arrays, so they can be checked on hand-bui
   median random-agent return). 0 = as good as planning on the true reward, 1 = as bad as random; lower is
   better and negative values beat the oracle agent.
 * `loss_01`: the fraction of non-tie preferences (p != 0.5) whose direction the model's predicted returns
-  get wrong; equal predicted returns count as wrong (as in tree growth). Random guessing gives 0.5.
+  get wrong, by the reward-tree fit's own 0-1 rule (`jetx.trainer.reward.criteria.base.is_wrong`):
+  returns equal up to 1e-9 of the largest |return| count as equal, and equal counts as wrong. Random
+  guessing gives 0.5.
 * `loss_nll`: mean Bradley-Terry NLL (nats) of the soft labels under sigmoid(G_a - G_b), temperature 1.
 * `pearson`: Pearson correlation of per-step predicted rewards with the oracle's, on the evaluation dataset
   (Figure 4 d).
@@ -22,6 +24,8 @@ import math
 from typing import Any
 
 import numpy as np
+
+from jetx.trainer.reward.criteria.base import zero_one_loss
 
 
 def returns_by_id(rewards: np.ndarray, traj: np.ndarray) -> dict[int, float]:
@@ -47,13 +51,8 @@ def loss_01(returns: dict[int, float], a: np.ndarray, b: np.ndarray, p: np.ndarr
     Returns:
         The loss in [0, 1], or None when there is no non-tie preference.
     """
-    p = np.asarray(p, dtype=np.float64)
-    keep = p != 0.5
-    if not np.any(keep):
-        return None
-    ga, gb = _pair_returns(returns, np.asarray(a)[keep], np.asarray(b)[keep])
-    right = np.where(p[keep] > 0.5, ga > gb, gb > ga)
-    return float(np.mean(~right))
+    ga, gb = _pair_returns(returns, np.asarray(a), np.asarray(b))
+    return zero_one_loss(ga, gb, p)
 
 
 def loss_nll(returns: dict[int, float], a: np.ndarray, b: np.ndarray, p: np.ndarray) -> float | None:

@@ -63,8 +63,9 @@ from jetx.trainer.loop.annotators import ANY_HUMAN, PeopleFactory, ask, check_an
 from jetx.trainer.loop.lock import run_lock
 from jetx.trainer.loop.store import RunStore, store_path
 from jetx.trainer.flight.trajectory import Trajectory
+from jetx.trainer.reward.presets import TREE_MODELS, tree_fit_kwargs
 
-MODELS = ("tree", "tree-var", "nn", "oracle")
+MODELS = (*TREE_MODELS, "nn", "oracle")
 CONFIG_KEY = "train"  # the run store's config holds {"train": asdict(TrainConfig), ...}
 
 
@@ -80,8 +81,11 @@ class TrainConfig:
     Attributes:
         task: 'follow', 'chase' or 'land' (section "Aircraft Handling Environment, Tasks and Oracles").
         model: 'tree' (0-1 split criterion, the paper's proposal), 'tree-var' (the variance criterion of
-            the authors' earlier method), 'nn' (the NN baseline) or 'oracle' (PETS plans on the true
-            reward; nothing is learnt: the ORR = 0 reference).
+            the authors' earlier method, pruned on the Bradley-Terry cross-entropy as their baseline ran),
+            'tree-var-01' (variance growth pruned on the 0-1 loss instead), 'tree-jetx' (jetx's own recipe:
+            Bradley-Terry growth with linear leaves, size by cross-validation; see `TREE_MODELS`), 'nn' (the
+            NN baseline) or 'oracle' (PETS plans on the true reward; nothing is learnt: the ORR = 0
+            reference).
         episodes: N_max, online episodes = trajectories (section "Quantitative Performance": 200).
         prefs: K_max, preference budget (same section: 1000); K_batch = prefs / episodes = 5 per episode.
         seed: the run seed; every random draw derives from it.
@@ -89,9 +93,10 @@ class TrainConfig:
             experiments: 0, a deterministic oracle with ties broken uniformly at random).
         gamma: oracle myopic discount (section "Sensitivity Analysis"; main experiments: 1, none).
         epsilon: oracle mistake probability (B-Pref; main experiments: 0).
-        alpha: tree size penalty per leaf on the fractional 0-1 loss (section "Experiments and Results":
-            the paper's alpha = 5e-3 was on its code's [0, 2] loss scale, i.e. 2.5e-3 here).
-        max_leaves: tree size limit L_max (same section: 100).
+        alpha: tree size penalty per leaf in pruning; None: the model's default, 2.5e-3 on the fractional
+            0-1 loss (section "Experiments and Results": the paper's alpha = 5e-3 was on its code's [0, 2]
+            loss scale) and 5e-3 on tree-var's cross-entropy (the authors' baseline). Not for tree-jetx.
+        max_leaves: tree size limit L_max (same section: 100); None: 100, or 30 for tree-jetx.
         return_sign: common sign of the tree's normalised return estimates g and of the NN's normalised
             outputs; None picks the authors' choice per task: 'negative' for Land (whose rewards are all
             negative and whose episodes end early at touchdown, so the sign decides whether ending early
@@ -129,8 +134,8 @@ class TrainConfig:
     beta: float = 0.0
     gamma: float = 1.0
     epsilon: float = 0.0
-    alpha: float = 2.5e-3
-    max_leaves: int = 100
+    alpha: float | None = None
+    max_leaves: int | None = None
     return_sign: str | None = None
     nn_inputs: str = "running"
     planner_horizon: int = 10
@@ -165,9 +170,12 @@ class TrainConfig:
             raise JetxError(f"--gamma must lie in (0, 1], got {self.gamma}")
         if not 0.0 <= self.epsilon <= 1.0:
             raise JetxError(f"--epsilon must lie in [0, 1], got {self.epsilon}")
-        if not (math.isfinite(self.alpha) and self.alpha >= 0):
+        if self.alpha is not None and not (math.isfinite(self.alpha) and self.alpha >= 0):
             raise JetxError(f"--alpha must be a finite number >= 0, got {self.alpha}")
-        if not isinstance(self.max_leaves, int) or not 1 <= self.max_leaves <= MAX_LEAVES:
+        if self.alpha is not None and self.model == "tree-jetx":
+            raise JetxError("--alpha does not apply to --model tree-jetx (its size is cross-validated)")
+        if self.max_leaves is not None and (not isinstance(self.max_leaves, int)
+                                            or not 1 <= self.max_leaves <= MAX_LEAVES):
             raise JetxError(f"--max-leaves must be an integer in 1..{MAX_LEAVES}, got {self.max_leaves}")
         if self.return_sign not in (None, "positive", "negative"):
             raise JetxError(f"return_sign must be 'positive', 'negative' or None, got {self.return_sign!r}")
@@ -266,7 +274,7 @@ def initial_model(cfg: TrainConfig) -> Any:
     """The reward model before any preference (one-leaf tree, untrained NN, or the oracle)."""
     from jetx.trainer.flight.features import FEATURE_NAMES
 
-    if cfg.model in ("tree", "tree-var"):
+    if cfg.model in TREE_MODELS:
         from jetx.trainer.reward.tree import RewardTree
 
         return RewardTree.single_leaf(FEATURE_NAMES, 0.0)
@@ -296,8 +304,8 @@ def fit_tree(cfg: TrainConfig, X: np.ndarray, traj: np.ndarray, a: np.ndarray, b
         # early graphs are small and may be disconnected; the fit records its notes in fit_info
         warnings.simplefilter("ignore", TreeFitWarning)
         return fit_reward_tree(
-            X, traj, a, b, p, split="0-1" if cfg.model == "tree" else "var", alpha=cfg.alpha,
-            max_leaves=cfg.max_leaves, feature_names=FEATURE_NAMES, rng=rng, return_sign=cfg.tree_return_sign,
+            X, traj, a, b, p, **tree_fit_kwargs(cfg.model, cfg.alpha, cfg.max_leaves),
+            feature_names=FEATURE_NAMES, rng=rng, return_sign=cfg.tree_return_sign,
         )
 
 
@@ -383,7 +391,7 @@ class _Loop:
         n = self.store.n_updates
         if n == 0 or self.cfg.model == "oracle":
             return initial_model(self.cfg)
-        if self.cfg.model in ("tree", "tree-var"):
+        if self.cfg.model in TREE_MODELS:
             return self.store.reward_tree()
         from jetx.trainer.reward.nn import NNRewardModel
 
@@ -411,7 +419,7 @@ class _Loop:
                              dynamics=dynamics_for(cfg.task, cfg.dynamics))
         tr = fly_episode(cfg.task, policy, rs.ic_seed)
         tr.info["policy"] = f"pets-{cfg.model}"
-        leaf_ids = self.model.apply(tr.features) if cfg.model in ("tree", "tree-var") else None
+        leaf_ids = self.model.apply(tr.features) if cfg.model in TREE_MODELS else None
         t_fly = time.perf_counter() - t0
 
         # 2. compare with k earlier trajectories chosen by the query strategy (each partner once)
@@ -431,7 +439,7 @@ class _Loop:
         b = np.array(self.b + [int(j) for j in partners], dtype=np.int64)
         p = np.array(self.p + new_p, dtype=np.float64)
         fit_info: dict[str, Any] = {}
-        if cfg.model in ("tree", "tree-var"):
+        if cfg.model in TREE_MODELS:
             model = fit_tree(cfg, X, owner, a, b, p, rs.fit)
             fit_info = {k2: model.fit_info.get(k2) for k2 in ("n_leaves_grown", "loss_01_grown", "n_used",
                                                               "n_components", "timings")}
@@ -455,7 +463,7 @@ class _Loop:
             for j, lab in zip(partners, labels):
                 self.store.add_preference(traj_id, int(j), lab.p, lab.annotator, episode=e,
                                           time_spent_s=lab.time_spent_s, confidence=lab.confidence)
-            tree = model if cfg.model in ("tree", "tree-var") else None
+            tree = model if cfg.model in TREE_MODELS else None
             blob = model.to_bytes(optimizer=False) if cfg.model == "nn" else None
             self.store.add_update(e, cfg.model, tree=tree, model_blob=blob, loss_01=row.get("loss_01"),
                                   loss_nll=row.get("loss_nll"), fit_s=t_fit, info=to_jsonable(fit_info))
@@ -488,11 +496,11 @@ class _Loop:
         from jetx.trainer.loop.query import FitSettings, QueryData, partner_candidates, select_pairs
 
         cfg = self.cfg
-        tree = self.model if cfg.model in ("tree", "tree-var") and self.store.n_updates else None
+        tree = self.model if cfg.model in TREE_MODELS and self.store.n_updates else None
         data = QueryData(X, owner, np.array(self.a, dtype=np.int64), np.array(self.b, dtype=np.int64),
                          np.array(self.p, dtype=np.float64), FEATURE_NAMES,
-                         FitSettings("var" if cfg.model == "tree-var" else "0-1", cfg.alpha, cfg.max_leaves,
-                                     cfg.tree_return_sign), tree=tree)
+                         FitSettings.of_model(cfg.model if cfg.model in TREE_MODELS else "tree", cfg.alpha,
+                                              cfg.max_leaves, cfg.tree_return_sign), tree=tree)
         chosen = select_pairs(cfg.query, data, k, rng, candidates=partner_candidates(traj_id, traj_id))
         return np.array([q.b for q in chosen], dtype=np.int64)
 
@@ -509,7 +517,7 @@ class _Loop:
             "orr": M.oracle_regret_ratio(tr.oracle_return, ref.median_oracle, ref.median_random),
             "length": tr.length,
             "end_reason": tr.end_reason,
-            "n_leaves": int(model.n_leaves) if self.cfg.model in ("tree", "tree-var") else None,
+            "n_leaves": int(model.n_leaves) if self.cfg.model in TREE_MODELS else None,
             "loss_01": M.loss_01(rets, a, b, p),
             "loss_nll": M.loss_nll(rets, a, b, p) if self.cfg.model == "nn" else None,
             **fid,

@@ -68,16 +68,36 @@ class FitSettings:
     """How strategies fit their reward trees (the same settings as the caller's own fit).
 
     Attributes:
-        split: '0-1' or 'var' (`jetx.trainer.reward.fit.fit_reward_tree`).
-        alpha: pruning penalty per leaf on the fractional 0-1 loss.
-        max_leaves: growth limit.
+        split: '0-1' or 'var' (`jetx.trainer.reward.fit.fit_reward_tree`; paper recipe).
+        alpha: pruning penalty per leaf (None: the fit's default for the split; paper recipe).
+        max_leaves: growth limit (None: the recipe's default).
         return_sign: 'positive' or 'negative' (common sign of the return estimates g).
+        recipe: 'paper' or 'jetx'.
+        prune: the paper recipe's pruning loss (None: the split's default).
     """
 
     split: str = "0-1"
-    alpha: float = 2.5e-3
-    max_leaves: int = 100
+    alpha: float | None = None
+    max_leaves: int | None = None
     return_sign: str = "positive"
+    recipe: str = "paper"
+    prune: str | None = None
+
+    @classmethod
+    def of_model(cls, model: str, alpha: float | None, max_leaves: int | None, return_sign: str) -> "FitSettings":
+        """The settings of a tree model of `jetx train` (`jetx.trainer.reward.presets.TREE_MODELS`)."""
+        from jetx.trainer.reward.presets import tree_fit_kwargs
+
+        kw = tree_fit_kwargs(model, alpha, max_leaves)
+        return cls(split=kw.get("split", "0-1"), alpha=kw.get("alpha"), max_leaves=max_leaves,
+                   return_sign=return_sign, recipe=kw["recipe"], prune=kw.get("prune"))
+
+    def fit_kwargs(self) -> dict[str, Any]:
+        """The `fit_reward_tree` keyword arguments of these settings."""
+        if self.recipe == "jetx":
+            return {"recipe": "jetx", "max_leaves": self.max_leaves, "return_sign": self.return_sign}
+        return {"recipe": "paper", "split": self.split, "alpha": self.alpha, "prune": self.prune,
+                "max_leaves": self.max_leaves, "return_sign": self.return_sign}
 
 
 @dataclass
@@ -303,14 +323,12 @@ def coverage_pairs(data: QueryData, candidates: np.ndarray, n: int, rng: np.rand
 
 def fit_tree(data: QueryData, a: np.ndarray, b: np.ndarray, p: np.ndarray, rng: np.random.Generator) -> Any:
     """A reward tree on the given preferences with data.fit settings (fit notes silenced)."""
-    from jetx.trainer.reward.fit import TreeFitWarning
-    from jetx.trainer.reward.tree import RewardTree
+    from jetx.trainer.reward.fit import TreeFitWarning, fit_reward_tree
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", TreeFitWarning)
-        return RewardTree.fit(data.X, data.traj, (a, b, p), split=data.fit.split, alpha=data.fit.alpha,
-                              max_leaves=data.fit.max_leaves, feature_names=list(data.feature_names),
-                              rng=rng, return_sign=data.fit.return_sign)
+        return fit_reward_tree(data.X, data.traj, a, b, p, feature_names=list(data.feature_names), rng=rng,
+                               **data.fit.fit_kwargs())
 
 
 def _returns_lookup(tree: Any, data: QueryData) -> tuple[np.ndarray, np.ndarray]:

@@ -24,7 +24,7 @@ Schema (version 1; `meta` holds `schema = jetx.run` and `schema_version`)::
                 time_spent_s REAL, confidence REAL,   -- human labelling extras (NULL for oracles)
                 UNIQUE (a, b, annotator))
     updates(id INTEGER PRIMARY KEY,                   -- update number 1, 2, ...
-            episode INTEGER, model_kind TEXT,         -- 'tree', 'tree-var', 'nn', 'oracle'
+            episode INTEGER, model_kind TEXT,         -- a model of loop.online.MODELS
             model_json TEXT, model_blob BLOB,         -- tree JSON, or NN weights (torch.save bytes)
             n_leaves INTEGER, loss_01 REAL, loss_nll REAL, fit_s REAL, info TEXT, created REAL)
     metrics(episode INTEGER PRIMARY KEY, data TEXT)   -- JSON object of that episode's metrics
@@ -586,7 +586,7 @@ class RunStore:
             if update is None and not required:
                 return up, None
             raise JetxError(f"{self.path.parent}: update {up.number} is a '{up.model_kind}' model, which has no "
-                            "rules to explain (not a reward tree; train with --model tree or tree-var)")
+                            "rules to explain (not a reward tree; train with --model tree, tree-var, tree-var-01 or tree-jetx)")
         return up, RewardTree.from_json(up.model_json, source=f"{self.path} update {up.number}")
 
     # -- metrics -------------------------------------------------------------------------------------

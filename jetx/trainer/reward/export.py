@@ -5,6 +5,16 @@ from __future__ import annotations
 from jetx.trainer.reward.tree import RewardTree, format_threshold
 
 
+def leaf_text(tree: RewardTree, leaf: int, digits: int = 3) -> str:
+    """A leaf's reward in one line: '+2.100', or for a linear leaf '= 2.1 - 0.03 x dist (dist 20..80)'
+    (the ranges the features are clipped to in parentheses)."""
+    clips = tree.leaf_clips(leaf)
+    if not clips:
+        return tree.leaf_formula(leaf, digits)
+    ranges = ", ".join(f"{name} {format_threshold(lo)}..{format_threshold(hi)}" for name, lo, hi in clips)
+    return f"= {tree.leaf_formula(leaf, digits)} ({ranges})"
+
+
 def export_text(tree: RewardTree, reward_digits: int = 3, show_counts: bool = True) -> str:
     """The tree as indented rules, e.g.::
 
@@ -23,7 +33,7 @@ def export_text(tree: RewardTree, reward_digits: int = 3, show_counts: bool = Tr
 
     def leaf_line(node: int, depth: int) -> None:
         leaf = int(tree.leaf_id[node])
-        text = f"{'|   ' * depth}leaf {leaf}: reward {tree.value[node]:+.{reward_digits}f}"
+        text = f"{'|   ' * depth}leaf {leaf}: reward {leaf_text(tree, leaf, reward_digits)}"
         prov = tree.provenance.get(leaf)
         if show_counts and prov is not None:
             text += f"  ({prov.total_steps} steps, {len(prov.traj)} trajectories)"

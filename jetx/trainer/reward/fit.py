@@ -1,6 +1,11 @@
-"""Reward-tree induction from pairwise preferences: the paper's four stages, exact and fast.
+"""Reward-tree induction from pairwise preferences: the paper's recipe, exact and fast, and jetx's own.
 
-Paper section "Interpretable Reward Learning with Trees" (Bewley et al.):
+`fit_reward_tree(..., recipe="paper")` (the default) is the paper's induction, unchanged; `recipe="jetx"`
+is jetx's recipe (below), which orders unseen flights better (docs/reward-trees.md, "jetx recipe").
+Growth is driven by the split criteria of `jetx.trainer.reward.criteria` through `TreeGrower` (the
+splitter), pruning by their pruning losses through `prune_sequence`.
+
+**The paper's recipe**, section "Interpretable Reward Learning with Trees" (Bewley et al.):
 
 1. **Return estimation** (eq. proxy_loss_trajectory_level): g = argmin of the Bradley-Terry negative
    log-likelihood over the preferences, with soft labels p = P(a preferred to b) (0.5 is a tie). As in
@@ -21,8 +26,14 @@ Paper section "Interpretable Reward Learning with Trees" (Bewley et al.):
    left. 0-1 growth stops when no split lowers the 0-1 loss, var growth when no split lowers the
    variance; both stop at ``max_leaves``.
 4. **Pruning**: the nested subtree sequence obtained by repeatedly merging the sibling leaf pair whose
-   merge gives the lowest 0-1 loss (ties: the most recently grown split), back to the root; the subtree
-   minimising ``loss + alpha * leaves`` is kept (ties to the smaller tree). Used for both criteria.
+   merge gives the lowest pruning loss (ties: the most recently grown split), back to the root; the
+   subtree minimising ``loss + alpha * leaves`` is kept (ties to the smaller tree). The loss is the 0-1
+   loss for the 0-1 split (alpha 2.5e-3) and, as the authors ran their variance baseline, the
+   Bradley-Terry cross-entropy of sigmoid(dG / mean_T) for ``split="var"`` (alpha 5e-3;
+   ``prune="0-1"`` gives the variance tree pruned on the 0-1 loss instead).
+5. **Return sign** (``return_sign="auto"``): both signs are fitted on 80% of the preferences and the one
+   with the lower 0-1 loss on the other 20% is kept (`choose_sign`); too few preferences to hold some
+   out fall back to the training 0-1 loss, and the fit says so.
 
 **0-1 loss** here is the fraction of strict preferences (p != 0.5) whose direction the tree gets wrong;
 equal predicted returns count as wrong, and ties inform return estimation only. The default
@@ -42,6 +53,14 @@ a return that one of its touching preferences depends on, and leaves whose untou
 already rules them out are skipped (exact branch-and-bound). The kernels are numba
 (`jetx.trainer.reward.kernels`, which explains the choice over torch).
 
+**jetx's recipe** (`JETX_RECIPE`): the tree is a model of the preferences themselves. Leaf rewards are
+constants or linear in up to three features of the leaf, all fitted jointly by ridge Bradley-Terry on
+the predicted returns; growth adds, greedily, the split or slope that most lowers that loss
+(`criteria.bradley_terry`); the number of moves is chosen by 5-fold cross-validation over the
+preferences (held-out 0-1 loss; too few preferences fall back to a BIC test, with a warning); at most
+30 leaves. Rewards are then scaled so the training returns have the paper's spread (std = mean length).
+Return estimates g are still computed (ridge Bradley-Terry) for provenance and explanations only.
+
 Disconnected preference graphs fit with a warning (returns of different components are not comparable).
 """
 
@@ -56,14 +75,23 @@ import numpy as np
 from jetx.errors import JetxError
 from jetx.limits import MAX_LEAVES
 from jetx.trainer.reward import kernels as K
-from jetx.trainer.reward.tree import LeafProvenance, RewardTree
+from jetx.trainer.reward.criteria.base import PruneLoss, SplitCriterion, equal_tolerance, zero_one_loss
+from jetx.trainer.reward.criteria.bradley_terry import BradleyTerryGrowth, newton_bt
+from jetx.trainer.reward.criteria.cross_entropy import CrossEntropyLoss
+from jetx.trainer.reward.criteria.variance import VarianceSplit
+from jetx.trainer.reward.criteria.zero_one import ZeroOneLoss, ZeroOneSplit
+from jetx.trainer.reward.tree import LeafProvenance, LinearLeaves, RewardTree
 
+RECIPES = ("paper", "jetx")
+SIGNS = ("positive", "negative", "auto")
 SPLITS = ("0-1", "var")
+PRUNES = ("0-1", "ce")
+DEFAULT_PRUNE = {"0-1": "0-1", "var": "ce"}  # the paper's 0-1 tree; the authors' variance baseline
+DEFAULT_ALPHA = {"0-1": 2.5e-3, "ce": 5e-3}  # per leaf, on the fractional 0-1 loss / the mean CE (nats)
 RETURN_LR = 0.1
 RETURN_TOL = 1e-5
 RETURN_MAX_ITER = 100_000
 _EQ_REL_TOL = 1e-9
-_BIG = np.iinfo(np.int64).max
 _fits_in_process = 0  # the first fit of a process also pays numba's start-up (~0.7 s, cache loading)
 
 
@@ -202,25 +230,28 @@ def estimate_returns(
 # -------------------------------------------------------------------------------------------------
 
 
+def node_capacity(max_leaves: int) -> int:
+    """Node slots of a tree of at most `max_leaves` leaves."""
+    return 2 * int(max_leaves) - 1
+
+
 class TreeGrower:
-    """A growing tree over a fixed training set, with the exact fast split searches.
+    """A growing tree over a fixed training set: the splitter that a split criterion drives.
 
     Attributes (growth-time node ids; node 0 is the root):
         feature, threshold, left, right, parent: node arrays (leaves: feature -1).
         node_sum, node_n: sum of targets y and number of timesteps under each node; value = sum / n.
         counts: [N, nodes] timesteps of each trajectory under each node.
-        G: current predicted return of each trajectory; wrong: current wrong strict preferences.
+        G: current predicted return of each trajectory.
+        criterion: the `SplitCriterion` that `best_split` asks and `split` tells.
 
     Args:
         X: [n, F] features of the training timesteps.
         step_traj: [n] compact trajectory index 0..N-1 of each timestep.
         y: [n] per-timestep targets g_i / T_i.
         n_traj: N.
-        pa, pb, sgn: strict preferences (compact indices; sgn +1 when pa is preferred).
-        tol: equality tolerance on returns (see the module docstring).
-        max_leaves: leaf limit, fixes the node capacity.
-        window, leaf_window: sizes of the top and the smallest interval-pruning windows of the 0-1
-            sweep (any values >= 1 give the same result; they only change the speed).
+        max_leaves: leaf limit, fixes the node capacity (`node_capacity`).
+        criterion: the split criterion, made for this capacity and N.
     """
 
     def __init__(
@@ -229,13 +260,8 @@ class TreeGrower:
         step_traj: np.ndarray,
         y: np.ndarray,
         n_traj: int,
-        pa: np.ndarray,
-        pb: np.ndarray,
-        sgn: np.ndarray,
-        tol: float,
         max_leaves: int,
-        window: int = 128,
-        leaf_window: int = 2,
+        criterion: SplitCriterion,
     ) -> None:
         self.Xt = np.ascontiguousarray(np.asarray(X, dtype=np.float64).T)
         self.n_feat, self.n = self.Xt.shape
@@ -243,18 +269,9 @@ class TreeGrower:
         self.step_traj = np.ascontiguousarray(step_traj, dtype=np.int64)
         self.y = np.ascontiguousarray(y, dtype=np.float64)
         self.n_traj = int(n_traj)
-        self.pa = np.ascontiguousarray(pa, dtype=np.int64)
-        self.pb = np.ascontiguousarray(pb, dtype=np.int64)
-        self.sgn = np.ascontiguousarray(sgn, dtype=np.float64)
-        self.tol = float(tol)
-        # clearance for the sweep's interval pruning: >> rounding (1e-16 relative), << tol
-        self.margin = float(tol) * 1e-3
-        self.window = int(window)
-        self.leaf_window = int(leaf_window)
-        # thresholds, thresholds evaluated, undecided preference evaluations, classifications
-        self.sweep_stats = np.zeros(4)
         self.max_leaves = int(max_leaves)
-        cap = 2 * self.max_leaves - 1
+        self.criterion = criterion
+        cap = self.capacity = node_capacity(self.max_leaves)
         self.feature = np.full(cap, -1, dtype=np.int64)
         self.threshold = np.full(cap, np.nan)
         self.left = np.full(cap, -1, dtype=np.int64)
@@ -272,23 +289,6 @@ class TreeGrower:
         self.counts[:, 0] = np.bincount(self.step_traj, minlength=self.n_traj)
         self.leaf_of_step = np.zeros(self.n, dtype=np.int64)
         self.leaves: list[int] = [0]
-        # per-trajectory CSR of strict preferences, for the sweeps and for cache invalidation
-        k = self.pa.shape[0]
-        ends = np.concatenate([self.pa, self.pb])
-        prefs = np.concatenate([np.arange(k), np.arange(k)])
-        srt = np.argsort(ends, kind="stable")
-        self.tp_idx = np.ascontiguousarray(prefs[srt], dtype=np.int64)
-        self.tp_ptr = np.zeros(self.n_traj + 1, dtype=np.int64)
-        np.cumsum(np.bincount(ends, minlength=self.n_traj), out=self.tp_ptr[1:])
-        self.cache_valid = np.zeros(cap, dtype=np.bool_)
-        self.cache_exact = np.zeros(cap, dtype=np.bool_)
-        self.cache_best = np.full(cap, _BIG, dtype=np.int64)
-        self.cache_feat = np.full(cap, -1, dtype=np.int64)
-        self.cache_pos = np.full(cap, -1, dtype=np.int64)
-        self.var_gain = np.full(cap, np.nan)
-        self.var_feat = np.full(cap, -1, dtype=np.int64)
-        self.var_pos = np.full(cap, -1, dtype=np.int64)
-        self.ymax = float(np.max(np.abs(self.y))) if self.n else 0.0
         self._refresh_returns()
 
     # -- state ---------------------------------------------------------------------------------------
@@ -300,16 +300,19 @@ class TreeGrower:
         return self.node_sum[: self.n_nodes] / np.maximum(n, 1)
 
     def _refresh_returns(self) -> None:
-        """Recompute G and the wrong count from scratch (the reference the fast search must match)."""
+        """Recompute G from scratch (the reference the fast searches must match)."""
         value = self.value
         self.G = np.bincount(self.step_traj, weights=value[self.leaf_of_step], minlength=self.n_traj)
-        self.wrong = int(K.count_wrong(self.G, self.pa, self.pb, self.sgn, self.tol))
 
     def threshold_at(self, node: int, feature: int, pos: int) -> float:
         """Threshold of sweep position `pos` of `feature` in leaf `node`."""
         lo = self.Xt[feature, self.order[feature, pos]]
         hi = self.Xt[feature, self.order[feature, pos + 1]]
         return float(K.midpoint(lo, hi))
+
+    def best_split(self) -> tuple[float, int, int, int] | None:
+        """The criterion's next split (score, node, feature, position), or None to stop."""
+        return self.criterion.best_split(self)
 
     def split(self, node: int, feature: int, threshold: float) -> tuple[int, int]:
         """Split leaf `node` by `x[feature] < threshold`; returns the (left, right) child ids."""
@@ -332,110 +335,40 @@ class TreeGrower:
             self.node_n[child] = s1 - s0
             self.leaf_of_step[steps] = child
             self.counts[:, child] = np.bincount(self.step_traj[steps], minlength=self.n_traj)
-            self.cache_feat[child] = feature  # scan hint: children often split on their parent's feature
         self.leaves.remove(node)
         self.leaves += [lc, rc]
         self.leaves.sort()
-        self._invalidate_after_split(node)
+        self.criterion.node_split(self, node)
         self._refresh_returns()
         return lc, rc
 
-    def _invalidate_after_split(self, node: int) -> None:
-        """Drop the cached 0-1 best splits that the split of `node` may have changed.
 
-        A leaf's sweep depends on the returns of the ends of the preferences touching it; splitting
-        `node` changes only the returns of trajectories visiting it (A). So a leaf stays valid iff no
-        trajectory in it is in A or shares a strict preference with one in A.
-        """
-        in_a = self.counts[:, node] > 0
-        touched = in_a.copy()
-        hit = in_a[self.pa] | in_a[self.pb]
-        touched[self.pa[hit]] = True
-        touched[self.pb[hit]] = True
-        leaves = np.asarray(self.leaves)
-        valid = self.cache_valid[leaves]
-        if valid.any():
-            cand = leaves[valid]
-            stale = (self.counts[touched][:, cand] > 0).any(axis=0)
-            self.cache_valid[cand[stale]] = False
-        self.cache_valid[node] = False
-        for child in (self.left[node], self.right[node]):
-            self.cache_valid[child] = False
+def prune_sequence(grower: TreeGrower, loss: PruneLoss) -> list[dict[str, Any]]:
+    """Merge sibling leaves greedily back to the root, lowest `loss` after the merge first.
 
-    # -- 0-1 split search ----------------------------------------------------------------------------
-
-    def best_split_01(self, use_bound: bool = True) -> tuple[int, int, int, int] | None:
-        """The 0-1 best split of the current tree: (wrong count after it, node, feature, position).
-
-        With `use_bound`, returns None unless some split strictly lowers the wrong count (and then the
-        best one); without it, the best candidate overall (None only when no leaf has a threshold).
-        Ties: lowest node id, then feature, then threshold.
-        """
-        leaves = np.asarray(self.leaves, dtype=np.int64)
-        const = np.zeros(len(leaves), dtype=np.int64)
-        loss, node = K.best_splits_01(
-            self.Xt, self.order, self.step_traj, self.y, self.G, leaves, self.seg_start, self.seg_end,
-            self.node_sum, self.pa, self.pb, self.sgn, self.tp_ptr, self.tp_idx, self.n_traj, self.tol,
-            self.wrong, use_bound, self.cache_valid, self.cache_exact, self.cache_best, self.cache_feat,
-            self.cache_pos, const, self.margin, self.window, self.leaf_window, self.sweep_stats,
-        )
-        if node < 0:
-            return None
-        return int(loss), int(node), int(self.cache_feat[node]), int(self.cache_pos[node])
-
-    # -- variance split search -----------------------------------------------------------------------
-
-    def best_split_var(self) -> tuple[float, int, int, int] | None:
-        """The best CART split over all leaves: (SSE reduction, node, feature, position), or None.
-
-        The reduction is local to a leaf, so each leaf is scanned once and its result kept. Ties (within a
-        relative 1e-10, i.e. rounding) go to the lowest node id, then feature, then threshold.
-        """
-        min_diff = _EQ_REL_TOL * self.ymax
-        best: tuple[float, int, int, int] | None = None
-        for node in self.leaves:
-            if np.isnan(self.var_gain[node]):
-                st, en = int(self.seg_start[node]), int(self.seg_end[node])
-                if en - st < 2:
-                    gain, f, pos = 0.0, -1, -1
-                else:
-                    gain, f, pos = K.best_split_var(
-                        self.Xt, self.order, self.y, st, en, float(self.node_sum[node]), min_diff
-                    )
-                self.var_gain[node], self.var_feat[node], self.var_pos[node] = gain, f, pos
-            clearly_better = best is None or self.var_gain[node] > best[0] * (1 + K.GAIN_REL_TIE)
-            if self.var_pos[node] >= 0 and clearly_better:
-                best = (float(self.var_gain[node]), node, int(self.var_feat[node]), int(self.var_pos[node]))
-        return best
-
-    # -- pruning -------------------------------------------------------------------------------------
-
-    def prune_sequence(self) -> list[dict[str, Any]]:
-        """Merge sibling leaves greedily back to the root, lowest 0-1 loss first.
-
-        Does not change the grower. Returns one entry per tree size, from the grown size down to 1:
-        {n_leaves, wrong, merged} where `merged` is the node whose children were merged to reach this
-        size (None for the grown tree). Ties go to the highest node id (the most recent split).
-        """
-        n_nodes = self.n_nodes
-        is_leaf = self.feature[:n_nodes] < 0
-        value = self.value
-        counts = np.ascontiguousarray(self.counts[:, :n_nodes])
-        left, right = self.left[:n_nodes], self.right[:n_nodes]
-        G = self.G.copy()
-        seq: list[dict[str, Any]] = [{"n_leaves": int(is_leaf.sum()), "wrong": self.wrong, "merged": None}]
-        while not is_leaf[0]:
-            internal = ~is_leaf
-            cands = np.flatnonzero(internal & is_leaf[np.maximum(left, 0)] & is_leaf[np.maximum(right, 0)])
-            wrong = K.merge_wrong(cands, left, right, value, counts, G, self.pa, self.pb, self.sgn, self.tol)
-            best = int(np.min(wrong))
-            node = int(cands[np.flatnonzero(wrong == best)[-1]])
-            is_leaf[node] = True
-            leaves = np.flatnonzero(is_leaf & _reachable(left, right, is_leaf))
-            G = counts[:, leaves] @ value[leaves]
-            w = int(K.count_wrong(G, self.pa, self.pb, self.sgn, self.tol))
-            seq.append({"n_leaves": len(leaves), "wrong": w, "merged": node})
-        return seq
+    Does not change the grower. Returns one entry per tree size, from the grown size down to 1:
+    {n_leaves, loss, G, merged} with G the predicted returns at that size and `merged` the node whose
+    children were merged to reach it (None for the grown tree). Ties go to the highest node id (the
+    most recent split).
+    """
+    n_nodes = grower.n_nodes
+    is_leaf = grower.feature[:n_nodes] < 0
+    value = grower.value
+    counts = np.ascontiguousarray(grower.counts[:, :n_nodes])
+    left, right = grower.left[:n_nodes], grower.right[:n_nodes]
+    G = grower.G.copy()
+    seq: list[dict[str, Any]] = [{"n_leaves": int(is_leaf.sum()), "loss": loss.loss(G), "G": G, "merged": None}]
+    while not is_leaf[0]:
+        internal = ~is_leaf
+        cands = np.flatnonzero(internal & is_leaf[np.maximum(left, 0)] & is_leaf[np.maximum(right, 0)])
+        after = loss.merge_losses(cands, left, right, value, counts, G)
+        best = np.min(after)
+        node = int(cands[np.flatnonzero(after == best)[-1]])
+        is_leaf[node] = True
+        leaves = np.flatnonzero(is_leaf & _reachable(left, right, is_leaf))
+        G = counts[:, leaves] @ value[leaves]
+        seq.append({"n_leaves": len(leaves), "loss": loss.loss(G), "G": G, "merged": node})
+    return seq
 
 
 def _reachable(left: np.ndarray, right: np.ndarray, is_leaf: np.ndarray) -> np.ndarray:
@@ -461,46 +394,77 @@ def fit_reward_tree(
     prefs_a: Any,
     prefs_b: Any,
     prefs_p: Any,
-    split: str = "0-1",
-    alpha: float = 2.5e-3,
-    max_leaves: int = 100,
+    split: str | None = None,
+    alpha: float | None = None,
+    max_leaves: int | None = None,
     feature_names: Sequence[str] | None = None,
     rng: np.random.Generator | int | None = None,
     return_sign: str = "positive",
     max_iter: int = RETURN_MAX_ITER,
+    prune: str | None = None,
+    recipe: str = "paper",
+    folds: int | None = None,
 ) -> RewardTree:
-    """Fit a reward tree to trajectories and pairwise preferences (all four stages).
+    """Fit a reward tree to trajectories and pairwise preferences.
 
     Args:
         X: [n_steps, F] features, trajectories concatenated (rows of one trajectory contiguous).
         traj: [n_steps] integer trajectory id of each row.
         prefs_a, prefs_b, prefs_p: preferences; p = P(a preferred to b) in [0, 1], 0.5 a tie.
-        split: "0-1" (the paper's criterion) or "var" (CART variance baseline).
-        alpha: size penalty per leaf on the fractional 0-1 loss in pruning.
-        max_leaves: growth limit L_max.
+        split: paper recipe: "0-1" (the paper's criterion, default) or "var" (CART variance baseline).
+        alpha: paper recipe: size penalty per leaf in pruning, on the scale of the pruning loss (default
+            `DEFAULT_ALPHA`: 2.5e-3 on the fractional 0-1 loss, 5e-3 on the cross-entropy).
+        max_leaves: growth limit L_max (default 100 for the paper recipe, 30 for jetx's).
         feature_names: F names (default x0, x1, ...).
         rng: generator or seed for the initial g (default seed 0); the fit is deterministic given it.
-        return_sign: common sign of the normalised g, "positive" or "negative".
-        max_iter: cap on Adam steps of return estimation (warns when reached).
+        return_sign: common sign of the normalised g: "positive", "negative" or "auto" (paper recipe:
+            fit both and keep the one with the lower held-out 0-1 loss, see `choose_sign`; jetx recipe:
+            the sign of the fitted tree's returns, which that recipe learns rather than assumes).
+        max_iter: cap on Adam steps of the paper's return estimation (warns when reached).
+        prune: paper recipe: the pruning loss, "0-1" or "ce" (Bradley-Terry cross-entropy of
+            sigmoid(dG / mean_T)); default `DEFAULT_PRUNE`: 0-1 for the 0-1 split, ce for var (as the
+            authors' baseline ran).
+        recipe: "paper" (the paper's four stages, exactly) or "jetx" (jetx's own: Bradley-Terry growth
+            with linear leaves, size by cross-validation; see `JETX_RECIPE`).
+        folds: jetx recipe: cross-validation folds over the preferences (default 5).
 
     Returns:
-        The pruned RewardTree, with provenance for every leaf and `fit_info` holding g per trajectory,
-        losses, the growth and pruning history (growth-time node ids, with the grown tree's arrays),
-        warnings and timings.
+        The RewardTree, with provenance for every leaf and `fit_info` holding g per trajectory, losses,
+        the growth (and, for the paper recipe, pruning) history, warnings and timings.
 
     Raises:
-        JetxError: for inputs that break the trajectory-data contract.
+        JetxError: for inputs that break the trajectory-data contract or unknown settings.
     """
     global _fits_in_process
     t_start = time.perf_counter()
+    if recipe not in RECIPES:
+        raise JetxError(f"recipe must be one of {', '.join(RECIPES)}, got {recipe!r}")
+    if return_sign not in SIGNS:
+        raise JetxError(f"return_sign must be one of {', '.join(SIGNS)}, got {return_sign!r}")
+    if recipe == "jetx":
+        given = [name for name, v in (("split", split), ("alpha", alpha), ("prune", prune)) if v is not None]
+        if given:
+            raise JetxError(f"{', '.join(given)} belong{'s' if len(given) == 1 else ''} to the paper recipe; "
+                            "the jetx recipe grows by its own Bradley-Terry criterion")
+    elif folds is not None:
+        raise JetxError("folds belong to the jetx recipe (the paper recipe prunes with a fixed alpha)")
+    split = "0-1" if split is None else split
     if split not in SPLITS:
         raise JetxError(f"split must be one of {', '.join(SPLITS)}, got {split!r}")
+    prune = DEFAULT_PRUNE[split] if prune is None else prune
+    if prune not in PRUNES:
+        raise JetxError(f"prune must be one of {', '.join(PRUNES)}, got {prune!r}")
+    alpha = DEFAULT_ALPHA[prune] if alpha is None else float(alpha)
     if not (np.isfinite(alpha) and alpha >= 0):
         raise JetxError(f"alpha must be a finite number >= 0, got {alpha}")
+    max_leaves = (100 if recipe == "paper" else JETX_RECIPE["max_leaves"]) if max_leaves is None else max_leaves
     if not 1 <= int(max_leaves) <= MAX_LEAVES:
         raise JetxError(f"max_leaves must be in 1..{MAX_LEAVES}, got {max_leaves}")
     max_leaves = int(max_leaves)
     X, traj, a, b, p, names = _check_inputs(X, traj, prefs_a, prefs_b, prefs_p, feature_names)
+    if folds is not None and not (isinstance(folds, (int, np.integer)) and 2 <= folds <= len(p)):
+        raise JetxError(f"folds must be an integer from 2 to the number of preferences ({len(p)}), got {folds}")
+    folds = JETX_RECIPE["folds"] if folds is None else int(folds)
     if rng is None or isinstance(rng, (int, np.integer)):
         seed = 0 if rng is None else int(rng)
         rng = np.random.default_rng(seed)
@@ -512,21 +476,70 @@ def fit_reward_tree(
         notes.append(msg)
         warnings.warn(msg, TreeFitWarning, stacklevel=3)
 
-    # -- the trajectories that take part --------------------------------------------------------------
-    all_ids = np.unique(traj)
-    used_ids = np.unique(np.concatenate([a, b]))
-    unused_ids = np.setdiff1d(all_ids, used_ids)
-    step_mask = np.isin(traj, used_ids)
-    Xu = X[step_mask]
-    step_traj = np.searchsorted(used_ids, traj[step_mask])
-    n_traj = len(used_ids)
-    lengths = np.bincount(step_traj, minlength=n_traj)
-    ia = np.searchsorted(used_ids, a)
-    ib = np.searchsorted(used_ids, b)
-    n_comp = _components(n_traj, ia, ib)
-    if n_comp > 1:
-        warn(f"the preference graph has {n_comp} disconnected parts; returns of different parts are "
+    data = _Data(X, traj, a, b, p)
+    if data.n_comp > 1:
+        warn(f"the preference graph has {data.n_comp} disconnected parts; returns of different parts are "
              "not comparable, so the tree may order them arbitrarily")
+    if recipe == "jetx":
+        tree = _fit_jetx(data, names, max_leaves, int(folds), rng, return_sign, warn, notes)
+    else:
+        sign_info = None
+        if return_sign == "auto":
+            sign_info = choose_sign(data, names, split, prune, alpha, max_leaves, rng, max_iter)
+            return_sign = sign_info["chosen"]
+            notes.append(sign_info["message"])
+        tree = _fit_paper(data, names, split, prune, alpha, max_leaves, rng, return_sign, max_iter, warn, notes)
+        if sign_info is not None:
+            tree.fit_info["sign_choice"] = sign_info
+    tree.fit_info.update({
+        "recipe": recipe,
+        "seed": seed,
+        "n_steps": int(X.shape[0]),
+        "n_trajectories": int(len(data.all_ids)),
+        "n_used": int(data.n_traj),
+        "unused_traj": data.unused_ids.tolist(),
+        "n_preferences": int(len(p)),
+        "n_components": int(data.n_comp),
+        "warnings": notes,
+        "kernel": "numba",
+    })
+    tree.fit_info["timings"].update(total_s=time.perf_counter() - t_start, first_in_process=_fits_in_process == 0)
+    _fits_in_process += 1
+    return tree
+
+
+class _Data:
+    """Validated fit inputs in compact form: the trajectories in some preference, indexed 0..N-1."""
+
+    def __init__(self, X: np.ndarray, traj: np.ndarray, a: np.ndarray, b: np.ndarray, p: np.ndarray) -> None:
+        self.X, self.traj, self.a, self.b, self.p = X, traj, a, b, p
+        self.all_ids = np.unique(traj)
+        self.used_ids = np.unique(np.concatenate([a, b]))
+        self.unused_ids = np.setdiff1d(self.all_ids, self.used_ids)
+        self.step_mask = np.isin(traj, self.used_ids)
+        self.Xu = X[self.step_mask]
+        self.step_traj = np.searchsorted(self.used_ids, traj[self.step_mask])
+        self.n_traj = len(self.used_ids)
+        self.lengths = np.bincount(self.step_traj, minlength=self.n_traj)
+        self.ia = np.searchsorted(self.used_ids, a)
+        self.ib = np.searchsorted(self.used_ids, b)
+        self.n_comp = _components(self.n_traj, self.ia, self.ib)
+
+    def subset(self, keep: np.ndarray) -> "_Data":
+        """The same trajectories with only the preferences marked in `keep`."""
+        return _Data(self.X, self.traj, self.a[keep], self.b[keep], self.p[keep])
+
+
+# -------------------------------------------------------------------------------------------------
+# the paper's recipe
+# -------------------------------------------------------------------------------------------------
+
+
+def _fit_paper(data: _Data, names: list[str], split: str, prune: str, alpha: float, max_leaves: int,
+               rng: np.random.Generator, return_sign: str, max_iter: int, warn: Any, notes: list[str]) -> RewardTree:
+    """The paper's four stages on prepared data (the body of `fit_reward_tree` for recipe "paper")."""
+    n_traj, lengths, ia, ib, p = data.n_traj, data.lengths, data.ia, data.ib, data.p
+    step_traj = data.step_traj
 
     # -- stage 1: return estimation ---------------------------------------------------------------------
     t0 = time.perf_counter()
@@ -544,84 +557,79 @@ def fit_reward_tree(
     n_strict = int(strict.sum())
     if n_strict == 0:
         warn("all preferences are ties (p = 0.5): the 0-1 loss is undefined, so the tree stays a single leaf"
-             if split == "0-1" else "all preferences are ties (p = 0.5): pruning has no 0-1 loss to use")
-    tol = _EQ_REL_TOL * float(lengths.max()) * float(np.max(np.abs(y)))
-    frac = (lambda w: w / n_strict) if n_strict else (lambda w: 0.0)
+             if split == "0-1" else "all preferences are ties (p = 0.5): the 0-1 loss is undefined"
+             + (", so pruning has no loss to use" if prune == "0-1" else ""))
+    tol = equal_tolerance(float(lengths.max()) * float(np.max(np.abs(y))))
+    zero_one = ZeroOneLoss(pa, pb, sgn, tol)
+    frac = zero_one.fraction
 
     # -- stage 3: growth ---------------------------------------------------------------------------------
     t0 = time.perf_counter()
-    grower = TreeGrower(Xu, step_traj, y, n_traj, pa, pb, sgn, tol, max_leaves)
+    cap = node_capacity(max_leaves)
+    criterion: SplitCriterion = (ZeroOneSplit(zero_one, n_traj, cap) if split == "0-1"
+                                 else VarianceSplit(_EQ_REL_TOL * float(np.max(np.abs(y))), cap))
+    grower = TreeGrower(data.Xu, step_traj, y, n_traj, max_leaves, criterion)
     growth: list[dict[str, Any]] = []
     mismatches = 0
     while len(grower.leaves) < max_leaves:
-        if split == "0-1":
-            cand = grower.best_split_01() if n_strict else None
-            if cand is None:
-                break
-            expect, node, f, pos = cand
-        else:
-            vcand = grower.best_split_var()
-            if vcand is None:
-                break
-            _, node, f, pos = vcand
-            expect = None
+        cand = grower.best_split()
+        if cand is None:
+            break
+        expect, node, f, pos = cand
         thr = grower.threshold_at(node, f, pos)
         grower.split(node, f, thr)
-        if expect is not None and expect != grower.wrong:
+        wrong = zero_one.count(grower.G)
+        if split == "0-1" and expect != wrong:
             mismatches += 1  # cannot happen unless returns sit exactly at the tolerance edge
         growth.append({"node": int(node), "feature": names[f], "threshold": thr,
-                       "n_leaves": len(grower.leaves), "loss_01": frac(grower.wrong)})
+                       "n_leaves": len(grower.leaves), "loss_01": frac(wrong)})
     if mismatches:
         notes.append(f"{mismatches} split(s) where the fast and from-scratch 0-1 losses differed")
     t_grow = time.perf_counter() - t0
 
     # -- stage 4: pruning -------------------------------------------------------------------------------
     t0 = time.perf_counter()
-    seq = grower.prune_sequence()
-    objective = [frac(s["wrong"]) + alpha * s["n_leaves"] for s in seq]
+    prune_loss: PruneLoss = zero_one if prune == "0-1" else CrossEntropyLoss(ia, ib, p, float(np.mean(lengths)))
+    seq = prune_sequence(grower, prune_loss)
+    loss_01 = [s["loss"] if prune == "0-1" else zero_one.loss(s["G"]) for s in seq]
+    objective = [s["loss"] + alpha * s["n_leaves"] for s in seq]
     best_obj = min(objective)
     # ties go to the smaller tree: the last (smallest) size reaching the minimum
     keep = max(i for i, o in enumerate(objective) if o == best_obj)
     is_leaf = grower.feature[: grower.n_nodes] < 0
     for s in seq[1 : keep + 1]:
         is_leaf[s["merged"]] = True
-    tree = _build_tree(grower, is_leaf, names, used_ids, g)
+    tree = _build_tree(grower, is_leaf, names, data.used_ids, g)
     t_prune = time.perf_counter() - t0
 
     # -- report ------------------------------------------------------------------------------------------
-    rows = np.flatnonzero(step_mask)
-    final_ids, final_returns = tree.returns(X[rows], traj[rows])
-    final_wrong = int(K.count_wrong(final_returns, pa, pb, sgn, tol))
+    rows = np.flatnonzero(data.step_mask)
+    final_ids, final_returns = tree.returns(data.X[rows], data.traj[rows])
+    final_wrong = zero_one.count(final_returns)
     grown_n = grower.n_nodes
-    fit_info: dict[str, Any] = {
+    tree.fit_info = {
         "split": split,
+        "prune": prune,
         "alpha": float(alpha),
         "max_leaves": max_leaves,
-        "seed": seed,
-        "n_steps": int(X.shape[0]),
-        "n_trajectories": int(len(all_ids)),
-        "n_used": int(n_traj),
-        "unused_traj": unused_ids.tolist(),
-        "n_preferences": int(len(p)),
         "n_ties": int(len(p) - n_strict),
         "n_strict": n_strict,
-        "n_components": int(n_comp),
         "equal_tol": tol,
-        "return_estimation": {**ret_info, "traj": used_ids.tolist(), "g": g.tolist(),
+        "return_estimation": {**ret_info, "traj": data.used_ids.tolist(), "g": g.tolist(),
                               "mean_length": float(np.mean(lengths))},
         "loss_01": frac(final_wrong),
-        "loss_01_root": frac(seq[-1]["wrong"]),
-        "loss_01_grown": frac(seq[0]["wrong"]),
+        "loss_01_root": loss_01[-1],
+        "loss_01_grown": loss_01[0],
         "n_leaves": int(tree.n_leaves),
         "n_leaves_grown": int(seq[0]["n_leaves"]),
         "growth": growth,
         "pruning": [
-            {"n_leaves": s["n_leaves"], "loss_01": frac(s["wrong"]), "objective": o,
+            {"n_leaves": s["n_leaves"], "loss_01": l01, "loss": s["loss"], "objective": o,
              "merged": s["merged"],
              "removed": None if s["merged"] is None else
              {"feature": names[int(grower.feature[s["merged"]])],
               "threshold": float(grower.threshold[s["merged"]])}}
-            for s, o in zip(seq, objective)
+            for s, l01, o in zip(seq, loss_01, objective)
         ],
         "pruned_to": int(seq[keep]["n_leaves"]),
         "grown_tree": {
@@ -630,20 +638,282 @@ def fit_reward_tree(
             "left": grower.left[:grown_n].tolist(),
             "right": grower.right[:grown_n].tolist(),
         },
-        "warnings": notes,
-        "kernel": "numba",
-        "timings": {"return_s": t_ret, "growth_s": t_grow, "pruning_s": t_prune,
-                    "total_s": time.perf_counter() - t_start, "first_in_process": _fits_in_process == 0},
+        "timings": {"return_s": t_ret, "growth_s": t_grow, "pruning_s": t_prune},
     }
-    _fits_in_process += 1
-    tree.fit_info = fit_info
     return tree
 
 
+SIGN_HELDOUT_SHARE = 0.2
+SIGN_MIN_HELDOUT = 10  # fewest strict held-out preferences worth comparing the two signs on
+
+
+def choose_sign(data: _Data, names: list[str], split: str, prune: str, alpha: float, max_leaves: int,
+                rng: np.random.Generator, max_iter: int) -> dict[str, Any]:
+    """The common sign of g for the paper recipe, chosen on held-out preferences.
+
+    Both signs are fitted on a random 80% of the preferences (seeded from `rng`) and scored by the
+    0-1 loss on the other 20%; the lower wins (a tie goes to the lower training loss, then to
+    "positive"). When fewer than `SIGN_MIN_HELDOUT` strict preferences would be held out, both signs
+    are fitted on all preferences and compared on that training 0-1 loss instead, and the message says
+    so. Returns {chosen, by ("held-out" or "training"), loss {sign: (held-out, training)}, message}.
+    """
+    k = len(data.p)
+    sub_rng = rng.spawn(3)
+    perm = sub_rng[0].permutation(k)
+    held = np.zeros(k, dtype=bool)
+    held[perm[: int(round(SIGN_HELDOUT_SHARE * k))]] = True
+    n_held = int(np.sum(held & (data.p != 0.5)))
+    by = "held-out" if n_held >= SIGN_MIN_HELDOUT and n_held < int(np.sum(data.p != 0.5)) else "training"
+    fit_on = data.subset(~held) if by == "held-out" else data
+    losses: dict[str, tuple[float | None, float]] = {}
+    for sign, r in zip(SIGNS[:2], sub_rng[1:]):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", TreeFitWarning)
+            tree = _fit_paper(fit_on, names, split, prune, alpha, max_leaves, r, sign, max_iter,
+                              lambda msg: None, [])
+        ids, G = tree.returns(data.X, data.traj)
+        Gi = dict(zip(ids.tolist(), G.tolist()))
+        ga = np.array([Gi[int(i)] for i in data.a])
+        gb = np.array([Gi[int(i)] for i in data.b])
+        heldout = _loss01(ga[held], gb[held], data.p[held]) if by == "held-out" else None
+        losses[sign] = (heldout, float(tree.fit_info["loss_01"]))
+    order = sorted(SIGNS[:2], key=lambda s: (losses[s][0] if losses[s][0] is not None else 0.0, losses[s][1],
+                                             s != "positive"))
+    chosen = order[0]
+    if by == "held-out":
+        message = (f"return sign {chosen}: held-out 0-1 loss {losses[chosen][0]:.4f} against "
+                   f"{losses[order[1]][0]:.4f} for {order[1]} ({n_held} held-out strict preferences)")
+    else:
+        message = (f"return sign {chosen}: too few preferences to hold some out ({n_held} would be), so "
+                   f"chosen on the training 0-1 loss, {losses[chosen][1]:.4f} against "
+                   f"{losses[order[1]][1]:.4f} for {order[1]}")
+    return {"chosen": chosen, "by": by, "n_heldout": n_held,
+            "loss": {s: {"heldout": v[0], "training": v[1]} for s, v in losses.items()}, "message": message}
+
+
+def _loss01(ga: np.ndarray, gb: np.ndarray, p: np.ndarray) -> float:
+    """`zero_one_loss`, 0.0 without strict preferences."""
+    loss = zero_one_loss(ga, gb, p)
+    return 0.0 if loss is None else loss
+
+
+# -------------------------------------------------------------------------------------------------
+# jetx's recipe
+# -------------------------------------------------------------------------------------------------
+
+
+JETX_RECIPE = {
+    "max_leaves": 30,   # readable trees
+    "folds": 5,         # cross-validation of the number of moves over the preferences
+    "ridge": 1e-2,      # L2 on the leaf parameters, added to the mean cross-entropy
+    "lam": 1e-3,        # regulariser of the score statistic
+    "min_steps": 5,     # fewest training timesteps in a leaf
+    "patience": 4,      # a fold stops growing after this many moves without a better held-out loss
+    "max_slopes": 3,    # linear terms per leaf (reward = a + b1 x1 + b2 x2 + b3 x3, one line)
+}
+CV_MIN_STRICT_PER_FOLD = 4  # fewer strict preferences per fold than this: too small to cross-validate
+RIDGE_RETURNS = 1e-3        # ridge of the jetx recipe's return estimates (provenance only)
+
+
+def _standardised(X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(Z, mean, std) with Z = (X - mean) / std per column, 0 where a column is constant."""
+    mean = X.mean(axis=0) if len(X) else np.zeros(X.shape[1])
+    std = X.std(axis=0) if len(X) else np.zeros(X.shape[1])
+    safe = np.where(std > 0, std, 1.0)
+    Z = np.where(std > 0, (X - mean) / safe, 0.0)
+    return np.ascontiguousarray(Z), mean, std
+
+
+def _bt_path(data: _Data, ia: np.ndarray, ib: np.ndarray, p: np.ndarray, max_leaves: int, n_moves: int,
+             on_move: Any = None) -> tuple[TreeGrower, BradleyTerryGrowth, list[dict[str, Any]]]:
+    """Grow by `BradleyTerryGrowth` on the preferences (ia, ib, p) for at most `n_moves` moves.
+
+    `on_move(t, crit)` is called after move t (and with t = 0 before any) and may return False to stop.
+    """
+    Z, _, _ = _standardised(data.Xu)
+    cap = node_capacity(max_leaves)
+    crit = BradleyTerryGrowth(Z, ia, ib, p, data.n_traj, cap, JETX_RECIPE["ridge"], JETX_RECIPE["lam"],
+                              JETX_RECIPE["min_steps"], JETX_RECIPE["max_slopes"])
+    grower = TreeGrower(data.Xu, data.step_traj, np.zeros(len(data.Xu)), data.n_traj, max_leaves, crit)
+    crit.start(grower)
+    moves: list[dict[str, Any]] = []
+    if on_move is not None and on_move(0, crit) is False:
+        return grower, crit, moves
+    for t in range(1, n_moves + 1):
+        split = crit.best_split(grower)
+        slope = crit.best_slope(grower)
+        if split is None and slope is None:
+            break
+        if slope is None or (split is not None and split[0] >= slope[0]):
+            gain, node, f, pos = split
+            thr = grower.threshold_at(node, f, pos)
+            grower.split(node, f, thr)
+            moves.append({"move": "split", "node": int(node), "feature": int(f), "threshold": thr, "gain": gain})
+        else:
+            gain, node, f = slope
+            crit.add_slope(grower, node, f)
+            moves.append({"move": "slope", "node": int(node), "feature": int(f), "gain": gain})
+        moves[-1].update(n_leaves=len(grower.leaves), loss=crit.loss())
+        if on_move is not None and on_move(t, crit) is False:
+            break
+    return grower, crit, moves
+
+
+def _cross_validate(data: _Data, max_leaves: int, folds: int, rng: np.random.Generator) -> dict[str, Any]:
+    """The number of moves with the lowest mean held-out 0-1 loss over `folds` folds of the preferences.
+
+    Each fold grows on the other folds' preferences (all trajectories stay in the partition, so every
+    held-out preference has predicted returns) and records its held-out 0-1 loss after every move; a fold
+    stops `patience` moves after its best, and its last loss carries on. Ties go to fewer moves.
+    """
+    k = len(data.p)
+    fold = rng.permutation(k) % folds
+    max_moves = 2 * max_leaves - 1
+    curves = np.full((folds, max_moves + 1), np.nan)
+    for j in range(folds):
+        train, held = fold != j, fold == j
+        ha, hb, hp = data.ia[held], data.ib[held], data.p[held]
+        best = [np.inf, 0]
+
+        def record(t: int, crit: BradleyTerryGrowth) -> bool:
+            loss = _loss01(crit.G[ha], crit.G[hb], hp)
+            curves[j, t] = loss
+            if loss < best[0]:
+                best[0], best[1] = loss, t
+            return t - best[1] < JETX_RECIPE["patience"]
+
+        _bt_path(data, data.ia[train], data.ib[train], data.p[train], max_leaves, max_moves, record)
+        last = curves[j, 0]
+        for t in range(max_moves + 1):  # carry the last loss on
+            if np.isnan(curves[j, t]):
+                curves[j, t] = last
+            last = curves[j, t]
+    mean = curves.mean(axis=0)
+    n_moves = int(np.argmin(mean))
+    return {"folds": folds, "moves": n_moves, "mean_heldout_loss_01": mean.tolist(),
+            "heldout_loss_01": float(mean[n_moves])}
+
+
+def _bic_moves(moves: list[dict[str, Any]], n_prefs: int) -> int:
+    """Moves kept while each one's loss decrease passes the BIC test, gain > log(K) / (2 K)."""
+    kept = 0
+    for mv in moves:
+        if mv["gain"] <= np.log(max(n_prefs, 2)) / (2.0 * n_prefs):
+            break
+        kept += 1
+    return kept
+
+
+def _fit_jetx(data: _Data, names: list[str], max_leaves: int, folds: int, rng: np.random.Generator,
+              return_sign: str, warn: Any, notes: list[str]) -> RewardTree:
+    """jetx's recipe (see `JETX_RECIPE` and the module docstring)."""
+    strict = data.p != 0.5
+    n_strict = int(strict.sum())
+    t0 = time.perf_counter()
+    if n_strict >= CV_MIN_STRICT_PER_FOLD * folds:
+        cv = _cross_validate(data, max_leaves, folds, rng)
+        n_moves = cv["moves"]
+        t_cv = time.perf_counter() - t0
+        grower, crit, moves = _bt_path(data, data.ia, data.ib, data.p, max_leaves, n_moves)
+    else:
+        grower, crit, moves = _bt_path(data, data.ia, data.ib, data.p, max_leaves, 2 * max_leaves - 1)
+        n_moves = _bic_moves(moves, len(data.p))
+        cv = {"folds": folds, "moves": n_moves, "fallback": "bic"}
+        warn(f"too few strict preferences ({n_strict}) to cross-validate the tree size over {folds} folds "
+             f"(at least {CV_MIN_STRICT_PER_FOLD * folds}): moves kept while their loss decrease passes the "
+             "BIC test")
+        t_cv = time.perf_counter() - t0
+        grower, crit, moves = _bt_path(data, data.ia, data.ib, data.p, max_leaves, n_moves)
+    t_grow = time.perf_counter() - t0 - t_cv
+
+    # -- the tree: per-node rewards on the scale of the paper's (returns with std = mean length) -------
+    t0 = time.perf_counter()
+    n_nodes = grower.n_nodes
+    is_leaf = grower.feature[:n_nodes] < 0
+    node_of_step = grower.leaf_of_step
+    r = crit.step_rewards(grower, node_of_step)
+    G = np.bincount(data.step_traj, weights=r, minlength=data.n_traj)
+    mean_T = float(np.mean(data.lengths))
+    scale = mean_T / float(np.std(G)) if np.std(G) > 0 else 1.0
+    r = r * scale
+    X = data.Xu
+    _, mu, sd = _standardised(X)
+    value = np.zeros(n_nodes)
+    slots = crit.f.shape[1]
+    lin = LinearLeaves.constant(n_nodes, slots)
+    for node in range(n_nodes):
+        st, en = int(grower.seg_start[node]), int(grower.seg_end[node])
+        steps = grower.order[0, st:en]
+        value[node] = float(np.mean(r[steps])) if len(steps) else 0.0
+        if not is_leaf[node]:
+            continue
+        for j in range(slots):
+            f = int(crit.f[node, j])
+            if f < 0 or crit.b[node, j] == 0.0:
+                continue
+            x = X[steps, f]
+            lin.feature[node, j] = f
+            lin.slope[node, j] = float(crit.b[node, j] * scale / sd[f])
+            lin.centre[node, j] = float(np.mean(x))
+            lin.low[node, j], lin.high[node, j] = float(np.min(x)), float(np.max(x))
+    sign = return_sign
+    if sign == "auto":
+        sign = "negative" if float(np.median(G * scale)) < 0 else "positive"
+    g = ridge_returns(data.n_traj, data.ia, data.ib, data.p, data.lengths, sign)
+    tree = _build_tree(grower, is_leaf, names, data.used_ids, g, value=value, linear=lin)
+    t_build = time.perf_counter() - t0
+
+    rows = np.flatnonzero(data.step_mask)
+    _, returns = tree.returns(data.X[rows], data.traj[rows])
+    loss_01 = _loss01(returns[data.ia], returns[data.ib], data.p)
+    tree.fit_info = {
+        "split": "bt",
+        "max_leaves": max_leaves,
+        "n_ties": int(len(data.p) - n_strict),
+        "n_strict": n_strict,
+        "return_estimation": {"method": "ridge", "ridge": RIDGE_RETURNS, "sign": sign,
+                              "traj": data.used_ids.tolist(), "g": g.tolist(), "mean_length": mean_T},
+        "loss_01": loss_01,
+        "loss_01_grown": loss_01,
+        "loss_bt": crit.loss(),
+        "n_leaves": int(tree.n_leaves),
+        "n_leaves_grown": int(tree.n_leaves),
+        "n_linear": int(np.sum(np.any(lin.feature >= 0, axis=1))),
+        "cv": cv,
+        "moves": [{**mv, "feature": names[mv["feature"]]} for mv in moves],
+        "growth": [{"node": mv["node"], "feature": names[mv["feature"]], "threshold": mv["threshold"],
+                    "n_leaves": mv["n_leaves"]} for mv in moves if mv["move"] == "split"],
+        "pruning": [],
+        "reward_scale": scale,
+        "settings": dict(JETX_RECIPE, max_leaves=max_leaves, folds=folds),
+        "timings": {"cv_s": t_cv, "growth_s": t_grow, "build_s": t_build},
+    }
+    return tree
+
+
+def ridge_returns(n_traj: int, ia: np.ndarray, ib: np.ndarray, p: np.ndarray, lengths: np.ndarray,
+                  return_sign: str) -> np.ndarray:
+    """Return estimates g of the jetx recipe (for provenance): Bradley-Terry with ridge `RIDGE_RETURNS`
+    (unique even on separable labels), normalised like the paper's (common sign, std = mean length)."""
+    D = np.zeros((len(ia), n_traj))
+    D[np.arange(len(ia)), ia] += 1.0
+    D[np.arange(len(ia)), ib] -= 1.0
+    g = newton_bt(D, np.ascontiguousarray(p, dtype=np.float64), np.zeros(n_traj), RIDGE_RETURNS, 1e-9, 100)
+    std = float(np.std(g))
+    if std == 0.0:
+        return np.zeros(n_traj)
+    shift = g.min() if return_sign == "positive" else g.max()
+    return (g - shift) / std * float(np.mean(lengths))
+
+
 def _build_tree(
-    grower: TreeGrower, is_leaf: np.ndarray, names: list[str], used_ids: np.ndarray, g: np.ndarray
+    grower: TreeGrower, is_leaf: np.ndarray, names: list[str], used_ids: np.ndarray, g: np.ndarray,
+    value: np.ndarray | None = None, linear: LinearLeaves | None = None,
 ) -> RewardTree:
-    """The RewardTree of the grower's tree cut at `is_leaf`, nodes renumbered depth first."""
+    """The RewardTree of the grower's tree cut at `is_leaf`, nodes renumbered depth first.
+
+    `value` and `linear` (per growth-time node) default to the grower's mean targets, all constant.
+    """
     order: list[int] = []
     stack = [0]
     while stack:
@@ -657,14 +927,17 @@ def _build_tree(
     threshold = np.full(n, np.nan)
     left = np.full(n, -1, dtype=np.int64)
     right = np.full(n, -1, dtype=np.int64)
-    value = grower.value[order].astype(np.float64)
+    value = (grower.value if value is None else value)[order].astype(np.float64)
+    lin = None
+    if linear is not None:
+        lin = LinearLeaves(*(np.asarray(getattr(linear, k))[order] for k in ("feature", "slope", "centre", "low", "high")))
     for old, i in new_id.items():
         if not is_leaf[old]:
             feature[i] = grower.feature[old]
             threshold[i] = grower.threshold[old]
             left[i] = new_id[int(grower.left[old])]
             right[i] = new_id[int(grower.right[old])]
-    tree = RewardTree(names, feature, threshold, left, right, value)
+    tree = RewardTree(names, feature, threshold, left, right, value, linear=lin)
     provenance: dict[int, LeafProvenance] = {}
     for old, i in new_id.items():
         if is_leaf[old]:

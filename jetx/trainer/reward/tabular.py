@@ -335,24 +335,37 @@ def _feature_list(features: str | None) -> list[str] | None:
 def fit_files(
     trajectories: str | Path,
     preferences: str | Path,
-    split: str = "0-1",
-    alpha: float = 2.5e-3,
-    max_leaves: int = 100,
+    split: str | None = None,
+    alpha: float | None = None,
+    max_leaves: int | None = None,
     features: str | None = None,
     seed: int = 0,
-    return_sign: str = "positive",
+    return_sign: str = "auto",
     annotator: str | None = None,
+    recipe: str = "jetx",
+    folds: int | None = None,
 ) -> tuple[Any, list[str], TrajectoryTable]:
     """Fit a reward tree to a trajectories file and a preferences file.
 
     `annotator` keeps only that annotator's preferences (one expert's tree; JetxError naming the
-    annotators present if there are none).
+    annotators present if there are none). `recipe` "jetx" (default: jetx's own, the best on held-out
+    flights) or "paper"; `split`, `alpha` belong to the paper recipe, `folds` to jetx's (see
+    `jetx.trainer.reward.fit.fit_reward_tree`).
 
     Returns:
         (tree, warnings raised by the fit, the trajectories read).
     """
-    from jetx.trainer.reward.fit import TreeFitWarning, fit_reward_tree
+    from jetx.trainer.reward.fit import RECIPES, SIGNS, TreeFitWarning, fit_reward_tree
 
+    if recipe not in RECIPES:
+        raise JetxError(f"--recipe must be one of {', '.join(RECIPES)}, got {recipe!r}")
+    if return_sign not in SIGNS:
+        raise JetxError(f"--sign must be one of {', '.join(SIGNS)}, got {return_sign!r}")
+    if recipe == "jetx" and (split is not None or alpha is not None):
+        raise JetxError("--split and --alpha belong to --recipe paper; the jetx recipe sizes its tree by "
+                        "cross-validation (--folds)")
+    if recipe == "paper" and folds is not None:
+        raise JetxError("--folds belongs to --recipe jetx; the paper recipe prunes with --alpha")
     trajs = load_trajectories(trajectories, _feature_list(features))
     prefs = load_preferences(preferences, known=np.unique(trajs.traj), known_source=str(trajectories))
     if annotator is not None:
@@ -368,6 +381,7 @@ def fit_files(
         tree = fit_reward_tree(
             trajs.X, trajs.traj, prefs.a, prefs.b, prefs.p, split=split, alpha=alpha,
             max_leaves=max_leaves, feature_names=trajs.feature_names, rng=seed, return_sign=return_sign,
+            recipe=recipe, folds=folds,
         )
     notes = [str(w.message) for w in caught if issubclass(w.category, TreeFitWarning)]
     tree.fit_info["inputs"] = {"trajectories": str(trajectories), "preferences": str(preferences),
@@ -381,17 +395,35 @@ def fit_summary(tree: Any) -> str:
 
     fi = tree.fit_info
     unused = fi.get("unused_traj", [])
-    lines = [
-        f"reward tree ({fi['split']} split): {tree.n_leaves} leaves "
-        f"(grown to {fi['n_leaves_grown']}, pruned with alpha {fi['alpha']:g})",
-        f"0-1 loss {fi['loss_01']:.4f} on {fi['n_strict']} strict preferences "
-        f"({fi['n_ties']} ties used for return estimation only); grown tree {fi['loss_01_grown']:.4f}",
+    tm = fi["timings"]
+    if fi.get("recipe") == "jetx":
+        cv = fi["cv"]
+        size = (f"{cv['moves']} moves chosen by {cv['folds']}-fold cross-validation"
+                if "fallback" not in cv else f"{cv['moves']} moves kept by the BIC test (too few preferences "
+                "to cross-validate)")
+        lines = [
+            f"reward tree (jetx recipe): {tree.n_leaves} leaves, {fi['n_linear']} of them linear ({size})",
+            f"0-1 loss {fi['loss_01']:.4f} on {fi['n_strict']} strict preferences ({fi['n_ties']} ties)"
+            + (f"; held-out 0-1 loss {cv['heldout_loss_01']:.4f}" if "heldout_loss_01" in cv else ""),
+            f"return sign: learnt by the leaf fit (the rewards' level is fitted to the preferences); g for "
+            f"provenance normalised {fi['return_estimation']['sign']}",
+        ]
+        timing = f"cross-validation {tm['cv_s']:.3f}, growth {tm['growth_s']:.3f}, tree {tm['build_s']:.3f}"
+    else:
+        lines = [
+            f"reward tree ({fi['split']} split, paper recipe): {tree.n_leaves} leaves "
+            f"(grown to {fi['n_leaves_grown']}, pruned on {fi['prune']} loss with alpha {fi['alpha']:g})",
+            f"0-1 loss {fi['loss_01']:.4f} on {fi['n_strict']} strict preferences "
+            f"({fi['n_ties']} ties used for return estimation only); grown tree {fi['loss_01_grown']:.4f}",
+            fi["sign_choice"]["message"] if "sign_choice" in fi else
+            f"return sign: {fi['return_estimation']['sign']} (as given)",
+        ]
+        timing = f"returns {tm['return_s']:.3f}, growth {tm['growth_s']:.3f}, pruning {tm['pruning_s']:.3f}"
+    lines += [
         f"trajectories: {fi['n_used']} used"
         + (f", {len(unused)} in no preference left out ({_id_list(unused)})" if unused else ""),
-        f"time {fi['timings']['total_s']:.3f} s (returns {fi['timings']['return_s']:.3f}, "
-        f"growth {fi['timings']['growth_s']:.3f}, pruning {fi['timings']['pruning_s']:.3f})"
-        + ("; the first fit of a process includes numba's start-up (~0.7 s)"
-           if fi["timings"].get("first_in_process") else ""),
+        f"time {tm['total_s']:.3f} s ({timing})"
+        + ("; the first fit of a process includes numba's start-up (~0.7 s)" if tm.get("first_in_process") else ""),
     ]
     ignored = fi.get("inputs", {}).get("ignored_columns") or []
     if ignored:
@@ -410,18 +442,20 @@ def fit_command(
     trajectories: str | Path,
     preferences: str | Path,
     out: str | Path,
-    split: str = "0-1",
-    alpha: float = 2.5e-3,
-    max_leaves: int = 100,
+    split: str | None = None,
+    alpha: float | None = None,
+    max_leaves: int | None = None,
     features: str | None = None,
     seed: int = 0,
-    return_sign: str = "positive",
+    return_sign: str = "auto",
     annotator: str | None = None,
+    recipe: str = "jetx",
+    folds: int | None = None,
 ) -> None:
     """`jetx fit`: fit, save the tree JSON, print the summary (warnings to stderr)."""
     t0 = time.perf_counter()
     tree, notes, _ = fit_files(trajectories, preferences, split, alpha, max_leaves, features, seed, return_sign,
-                               annotator)
+                               annotator, recipe, folds)
     try:
         tree.save(str(out))
     except OSError as exc:

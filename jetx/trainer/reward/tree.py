@@ -6,10 +6,17 @@ explanations and viewers only read these arrays. Lookup (`apply`, `predict`) wor
 torch tensors of any batch shape, with one vectorised step per tree level and no Python loop over rows,
 because the PETS planner scores thousands of predicted transitions per decision.
 
-JSON schema (`"schema": "jetx.reward_tree"`, `"version": 1`)::
+**Leaf rewards** are constants (the paper's) or, in trees of jetx's own recipe, may be linear in a few
+features of the leaf: ``reward = value + sum_j slope_j * (clip(x[f_j], low_j, high_j) - centre_j)``, printed
+in one line as ``reward = 2.1 - 0.03 x dist`` (intercept ``value - sum_j slope_j * centre_j``). ``value`` is
+then the leaf's mean training reward (so colour scales and orderings of leaves stay meaningful),
+``centre_j`` the mean of the feature over the leaf's training timesteps and [low_j, high_j] its training
+range in the leaf: the reward never extrapolates beyond what the leaf was fitted on.
+
+JSON schema (`"schema": "jetx.reward_tree"`, `"version": 2`; version 1, without "linear", still loads)::
 
     {
-      "schema": "jetx.reward_tree", "version": 1,
+      "schema": "jetx.reward_tree", "version": 2,
       "feature_names": [str, ...],               # F names; node features index into this list
       "nodes": {                                 # parallel lists, one entry per node, node 0 = root
         "feature":   [int, ...],                 # split feature index, -1 for leaves
@@ -17,6 +24,11 @@ JSON schema (`"schema": "jetx.reward_tree"`, `"version": 1`)::
         "left":      [int, ...], "right": [int, ...],   # child node ids, -1 for leaves
         "value":     [float, ...],               # reward; for an internal node, the reward of its merged leaf
         "leaf_id":   [int, ...]                  # leaf number 1..L (depth first, left first), 0 internal
+      },
+      "linear": {                                # only when some leaf is linear; per node, K slots each:
+        "feature": [[int, ...], ...],            # slope features, -1 for unused slots (all of them for
+        "slope": [[float, ...], ...],            #   constant leaves and internal nodes)
+        "centre": [[...]], "low": [[...]], "high": [[...]]
       },
       "provenance": {                            # per leaf number (as a string key):
         "13": {"traj": [int, ...], "n_steps": [int, ...], "g": [float, ...]}
@@ -40,7 +52,7 @@ from jetx.errors import JetxError
 from jetx.jsonable import to_jsonable
 
 SCHEMA = "jetx.reward_tree"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 MAX_JSON_CHARS = 200_000_000  # a 100-leaf tree with provenance of 10^5 trajectories is a few MB
 
 
@@ -80,6 +92,28 @@ class LeafProvenance:
         return int(np.sum(self.n_steps))
 
 
+@dataclass
+class LinearLeaves:
+    """Per-node [n_nodes, K] arrays of linear leaves, K slots per node:
+    ``reward = value + sum_j slope[:, j] * (clip(x[feature[:, j]], low[:, j], high[:, j]) - centre[:, j])``.
+
+    Unused slots (all of them for constant leaves and internal nodes) have feature -1 and slope,
+    centre, low, high 0.
+    """
+
+    feature: np.ndarray
+    slope: np.ndarray
+    centre: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+
+    @classmethod
+    def constant(cls, n_nodes: int, slots: int = 1) -> "LinearLeaves":
+        """No linear leaf among `n_nodes` nodes."""
+        z = np.zeros((n_nodes, slots))
+        return cls(np.full((n_nodes, slots), -1, dtype=np.int64), z, z.copy(), z.copy(), z.copy())
+
+
 def format_threshold(value: float, digits: int = 4) -> str:
     """A threshold rounded for people: 4 significant digits, no trailing zeros ('43.3', '0.05')."""
     if not math.isfinite(value):
@@ -110,6 +144,7 @@ class RewardTree:
         value: np.ndarray,
         provenance: dict[int, LeafProvenance] | None = None,
         fit_info: dict[str, Any] | None = None,
+        linear: LinearLeaves | None = None,
     ) -> None:
         self.feature_names = list(feature_names)
         self.feature = np.asarray(feature, dtype=np.int64)
@@ -119,6 +154,11 @@ class RewardTree:
         self.value = np.asarray(value, dtype=np.float64)
         self.provenance = dict(provenance or {})
         self.fit_info = dict(fit_info or {})
+        n = self.feature.shape[0]
+        lin = linear or LinearLeaves.constant(n)
+        as2d = lambda arr, dt: np.asarray(arr, dtype=dt).reshape(n, -1) if np.size(arr) else np.zeros((n, 0), dt)
+        self.linear = LinearLeaves(as2d(lin.feature, np.int64), *(as2d(getattr(lin, k), np.float64)
+                                                                  for k in ("slope", "centre", "low", "high")))
         self._validate()
         self.parent = np.full(self.n_nodes, -1, dtype=np.int64)
         internal = np.flatnonzero(self.feature >= 0)
@@ -134,30 +174,6 @@ class RewardTree:
     def single_leaf(cls, feature_names: Sequence[str], value: float = 0.0) -> "RewardTree":
         """A one-leaf tree giving every transition the same reward."""
         return cls(feature_names, [-1], [np.nan], [-1], [-1], [value])
-
-    @classmethod
-    def fit(
-        cls,
-        X: np.ndarray,
-        traj: np.ndarray,
-        prefs: Any,
-        split: str = "0-1",
-        alpha: float = 2.5e-3,
-        max_leaves: int = 100,
-        **kwargs: Any,
-    ) -> "RewardTree":
-        """Fit a tree to trajectories and preferences; see `jetx.trainer.reward.fit.fit_reward_tree`.
-
-        `prefs` is an (a, b, p) tuple of arrays or any object with `.a`, `.b`, `.p` (such as
-        `jetx.trainer.loop.store.Preferences`); other keyword arguments go to `fit_reward_tree`.
-        """
-        from jetx.trainer.reward.fit import fit_reward_tree
-
-        if all(hasattr(prefs, name) for name in ("a", "b", "p")):
-            a, b, p = prefs.a, prefs.b, prefs.p
-        else:
-            a, b, p = prefs
-        return fit_reward_tree(X, traj, a, b, p, split=split, alpha=alpha, max_leaves=max_leaves, **kwargs)
 
     def _validate(self) -> None:
         n = self.feature.shape[0]
@@ -189,6 +205,17 @@ class RewardTree:
             raise JetxError(f"reward tree: node {int(np.flatnonzero(~seen)[0])} cannot be reached from the root")
         if np.any(~np.isfinite(self.threshold[internal])) or np.any(~np.isfinite(self.value)):
             raise JetxError("reward tree: thresholds of splits and all rewards must be finite")
+        lin = self.linear
+        if len({arr.shape for arr in (lin.feature, lin.slope, lin.centre, lin.low, lin.high)}) != 1:
+            raise JetxError("reward tree: linear-leaf arrays must have one row per node, all as wide")
+        sloped = lin.feature >= 0
+        if np.any(sloped & ~is_leaf[:, None]) or np.any(lin.feature >= len(self.feature_names)):
+            raise JetxError("reward tree: only leaves may be linear, in a feature of feature_names")
+        if np.any(lin.slope[~sloped] != 0) or not all(np.all(np.isfinite(a)) for a in
+                                                       (lin.slope, lin.centre, lin.low, lin.high)):
+            raise JetxError("reward tree: slopes must be finite, and 0 for constant leaves")
+        if np.any(lin.low[sloped] > lin.high[sloped]):
+            raise JetxError("reward tree: a linear leaf's clip range has low > high")
 
     def _number_leaves(self) -> np.ndarray:
         leaf_id = np.zeros(self.n_nodes, dtype=np.int64)
@@ -251,8 +278,52 @@ class RewardTree:
         return int(np.flatnonzero(self.leaf_id == int(leaf))[0])
 
     def leaf_reward(self, leaf: int) -> float:
-        """Reward of leaf number `leaf`."""
+        """Reward of leaf number `leaf` (for a linear leaf: its mean training reward, `value`)."""
         return float(self.value[self.leaf_node(leaf)])
+
+    @property
+    def has_linear_leaves(self) -> bool:
+        """Whether some leaf's reward is linear in a feature."""
+        return bool(np.any(self.linear.feature >= 0))
+
+    def is_linear(self, leaf: int) -> bool:
+        """Whether leaf number `leaf` has a reward linear in some feature."""
+        return bool(np.any(self.linear.feature[self.leaf_node(leaf)] >= 0))
+
+    def _slots(self, node: int) -> list[int]:
+        return np.flatnonzero(self.linear.feature[node] >= 0).tolist()
+
+    def leaf_reward_range(self, leaf: int) -> tuple[float, float]:
+        """(lowest, highest) reward leaf `leaf` can give (equal for a constant leaf)."""
+        node = self.leaf_node(leaf)
+        lin = self.linear
+        lo = hi = float(self.value[node])
+        for j in self._slots(node):
+            ends = [float(lin.slope[node, j] * (x - lin.centre[node, j])) for x in (lin.low[node, j], lin.high[node, j])]
+            lo, hi = lo + min(ends), hi + max(ends)
+        return lo, hi
+
+    def leaf_formula(self, leaf: int, digits: int = 3) -> str:
+        """The reward of leaf `leaf` in one line: '+2.100' (constant, `digits` decimals) or
+        '2.1 - 0.03 x dist + 0.5 x alt' (linear, `digits` significant digits; features clipped as `leaf_clips`)."""
+        node = self.leaf_node(leaf)
+        lin = self.linear
+        slots = self._slots(node)
+        if not slots:
+            return f"{self.value[node]:+.{digits}f}"
+        intercept = float(self.value[node] - sum(lin.slope[node, j] * lin.centre[node, j] for j in slots))
+        text = f"{intercept:.{digits}g}"
+        for j in slots:
+            slope = float(lin.slope[node, j])
+            text += f" {'-' if slope < 0 else '+'} {abs(slope):.{digits}g} x {self.feature_names[lin.feature[node, j]]}"
+        return text
+
+    def leaf_clips(self, leaf: int) -> list[tuple[str, float, float]]:
+        """(feature name, low, high) of each linear term of a leaf: the ranges its features are clipped to."""
+        node = self.leaf_node(leaf)
+        lin = self.linear
+        return [(self.feature_names[lin.feature[node, j]], float(lin.low[node, j]), float(lin.high[node, j]))
+                for j in self._slots(node)]
 
     def path(self, node: int) -> list[int]:
         """Node ids from the root down to `node`, inclusive."""
@@ -386,8 +457,42 @@ class RewardTree:
                 torch.as_tensor((P > 0).sum(0).astype(np.float32), device=device),
                 torch.arange(len(leaves), dtype=torch.float32, device=device),
                 torch.as_tensor(self.value[leaves], dtype=dtype, device=device),
+                self._linear_tensors(leaves, device, dtype),
             )
         return self._torch_cache[key]
+
+    def _linear_tensors(self, nodes: np.ndarray, device: Any, dtype: Any) -> tuple | None:
+        """(feature (safe), slope, centre, low, high) [len(nodes), K] of `nodes` as tensors; None without
+        linear leaves."""
+        import torch
+
+        if not self.has_linear_leaves:
+            return None
+        lin = self.linear
+        return (torch.as_tensor(np.maximum(lin.feature[nodes], 0), device=device),
+                *(torch.as_tensor(arr[nodes], dtype=dtype, device=device)
+                  for arr in (lin.slope, lin.centre, lin.low, lin.high)))
+
+    def _linear_torch(self, flat: Any, idx: Any, arrays: tuple) -> Any:
+        """The slope terms of rows `flat` [n, F] in leaves `idx` [n] (positions into `arrays`)."""
+        import torch
+
+        feat, slope, centre, low, high = arrays
+        x = flat.gather(1, feat[idx])  # [n, K]
+        s = slope[idx]
+        term = s * (torch.minimum(torch.maximum(x, low[idx]), high[idx]) - centre[idx])
+        return torch.where(s != 0, term, torch.zeros_like(term)).sum(1)
+
+    def _linear_numpy(self, X: np.ndarray, nodes: np.ndarray) -> np.ndarray:
+        """The slope terms of rows X [..., F] in leaf nodes `nodes` [...] (0 in constant leaves)."""
+        lin = self.linear
+        flat = np.asarray(X).reshape(-1, X.shape[-1])
+        nd = nodes.reshape(-1)
+        x = np.take_along_axis(flat, np.maximum(lin.feature[nd], 0), axis=1)  # [n, K]
+        s = lin.slope[nd]
+        with np.errstate(invalid="ignore"):
+            term = s * (np.clip(x, lin.low[nd], lin.high[nd]) - lin.centre[nd])
+        return np.where(s != 0, term, 0.0).sum(axis=1).reshape(nodes.shape)
 
     # rows x internal nodes above which `predict` walks the tree level by level instead (memory)
     _MATRIX_LOOKUP_MAX = 1 << 22
@@ -403,13 +508,17 @@ class RewardTree:
         """
         import torch
 
-        feat, thr, P, n_left, pos, value = self._path_arrays(X.device, X.dtype)
+        feat, thr, P, n_left, pos, value, linear = self._path_arrays(X.device, X.dtype)
         flat = X.reshape(-1, X.shape[-1])
         if feat.shape[0] == 0:  # a single leaf
-            return value.expand(flat.shape[0]).reshape(X.shape[:-1]).clone()
-        hit = (flat.index_select(1, feat) < thr).to(torch.float32) @ P == n_left  # [rows, L]
-        leaf = (hit.to(torch.float32) @ pos).to(torch.int64)
-        return value[leaf].reshape(X.shape[:-1])
+            leaf = torch.zeros(flat.shape[0], dtype=torch.int64, device=X.device)
+        else:
+            hit = (flat.index_select(1, feat) < thr).to(torch.float32) @ P == n_left  # [rows, L]
+            leaf = (hit.to(torch.float32) @ pos).to(torch.int64)
+        out = value[leaf]
+        if linear is not None:
+            out = out + self._linear_torch(flat, leaf, linear)
+        return out.reshape(X.shape[:-1])
 
     def apply_nodes(self, X: Any) -> Any:
         """Node id of the leaf each row falls in: [..., F] -> [...] (numpy or torch, like X)."""
@@ -434,8 +543,18 @@ class RewardTree:
             rows = X.numel() // max(X.shape[-1], 1)
             if rows * (self.n_nodes + 1) <= self._MATRIX_LOOKUP_MAX:
                 return self._predict_torch(X)
-            return self._torch_arrays(X.device, X.dtype)[5][self._nodes_torch(X)]
-        return self.value[self.apply_nodes(X)]
+            nodes = self._nodes_torch(X)
+            out = self._torch_arrays(X.device, X.dtype)[5][nodes]
+            if self.has_linear_leaves:
+                flat = X.reshape(-1, X.shape[-1])
+                arrays = self._linear_tensors(np.arange(self.n_nodes), X.device, X.dtype)
+                out = out + self._linear_torch(flat, nodes.reshape(-1), arrays).reshape(nodes.shape)
+            return out
+        nodes = self.apply_nodes(X)
+        out = self.value[nodes]
+        if self.has_linear_leaves:
+            out = out + self._linear_numpy(np.asarray(X, dtype=np.float64), nodes)
+        return out
 
     def returns(self, X: np.ndarray, traj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Predicted return (sum of rewards) of each trajectory: (sorted unique ids, returns)."""
@@ -448,7 +567,7 @@ class RewardTree:
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON-ready dict of the module docstring's schema."""
-        return {
+        out = {
             "schema": SCHEMA,
             "version": SCHEMA_VERSION,
             "feature_names": list(self.feature_names),
@@ -470,6 +589,11 @@ class RewardTree:
             },
             "fit_info": to_jsonable(self.fit_info),
         }
+        if self.has_linear_leaves:
+            lin = self.linear
+            out["linear"] = {"feature": lin.feature.tolist(), "slope": lin.slope.tolist(),
+                             "centre": lin.centre.tolist(), "low": lin.low.tolist(), "high": lin.high.tolist()}
+        return out
 
     def to_json(self, indent: int | None = None) -> str:
         """Serialise to the versioned JSON schema."""
@@ -521,8 +645,12 @@ class RewardTree:
                         and len(prov.traj) == len(prov.n_steps) == len(prov.g)):
                     raise ValueError(f"provenance of leaf {leaf} has lists of different lengths")
                 provenance[int(leaf)] = prov
+            lin = data.get("linear")
+            linear = None if lin is None else LinearLeaves(
+                np.asarray(lin["feature"], dtype=np.int64), *(np.asarray(lin[k], dtype=np.float64)
+                                                              for k in ("slope", "centre", "low", "high")))
             tree = cls(names, columns["feature"], threshold, columns["left"], columns["right"], columns["value"],
-                       provenance=provenance, fit_info=fit_info)
+                       provenance=provenance, fit_info=fit_info, linear=linear)
         except JetxError as exc:
             raise JetxError(f"{source}: {exc}") from None
         except (KeyError, TypeError, ValueError, OverflowError) as exc:

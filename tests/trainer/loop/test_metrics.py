@@ -25,6 +25,27 @@ def test_loss_01_counts_wrong_directions_and_predicted_ties_as_wrong():
     assert M.loss_01(returns, a[3:4], b[3:4], p[3:4]) is None  # only a tie: undefined
 
 
+def test_loss_01_uses_the_tree_fits_rule() -> None:
+    """Returns equal up to rounding are a predicted tie (wrong), as in the fit; the fit's reported 0-1
+    loss and metrics.loss_01 of the fitted tree's returns agree."""
+    import warnings
+
+    from jetx.trainer.reward.fit import TreeFitWarning, fit_reward_tree
+    from jetx.trainer.reward.synth import synthetic_problem
+
+    # 0.1 + 0.2 = 0.30000000000000004 > 0.3 in floating point, but the two returns are the same sum
+    returns = {0: 0.1 + 0.2, 1: 0.3, 2: 1.0}
+    a, b, p = np.array([0, 2]), np.array([1, 1]), np.array([1.0, 1.0])
+    assert M.loss_01(returns, a, b, p) == 0.5
+    pr = synthetic_problem(n_traj=40, n_prefs=200, n_feat=4, seed=5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", TreeFitWarning)
+        tree = fit_reward_tree(pr.X, pr.traj, pr.a, pr.b, pr.p, feature_names=pr.feature_names,
+                               return_sign="negative", max_leaves=6)
+    ids, G = tree.returns(pr.X, pr.traj)
+    assert M.loss_01(dict(zip(ids.tolist(), G.tolist())), pr.a, pr.b, pr.p) == tree.fit_info["loss_01"]
+
+
 def test_loss_nll_matches_hand_computation():
     returns = {0: 0.0, 1: math.log(3.0)}  # sigmoid(log 3) = 3/4
     nll = M.loss_nll(returns, np.array([1, 1]), np.array([0, 0]), np.array([1.0, 0.5]))

@@ -149,6 +149,10 @@ def test_metrics_models_and_store_contents(finished_run, cache_dir, tmp_path):
     # the variance-criterion tree and the oracle agent run through the same loop
     var = train(cheap(model="tree-var", episodes=3, prefs=3), tmp_path / "var")
     assert var.last_metrics["n_leaves"] >= 1
+    jx = train(cheap(model="tree-jetx", episodes=3, prefs=3), tmp_path / "jetx")
+    with RunStore.open(tmp_path / "jetx", readonly=True) as store:
+        assert store.reward_tree().fit_info["recipe"] == "jetx"
+    assert jx.last_metrics["n_leaves"] >= 1
     orc = train(cheap(model="oracle", episodes=3, prefs=3), tmp_path / "oracle")
     assert orc.last_metrics["n_leaves"] is None and orc.last_metrics["eval_kendall"] == pytest.approx(1.0)
 

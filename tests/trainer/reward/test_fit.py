@@ -10,7 +10,18 @@ import pytest
 
 from jetx.errors import JetxError
 from jetx.trainer.reward.tree import RewardTree
-from jetx.trainer.reward.fit import TreeFitWarning, TreeGrower, fit_reward_tree
+from jetx.trainer.reward.criteria.variance import VarianceSplit
+from jetx.trainer.reward.criteria.zero_one import ZeroOneLoss, ZeroOneSplit
+from jetx.trainer.reward.fit import TreeFitWarning, TreeGrower, fit_reward_tree, node_capacity
+
+
+def _grower_01(X, step_traj, y, n_traj, pa, pb, sgn, tol, max_leaves, **window) -> TreeGrower:
+    crit = ZeroOneSplit(ZeroOneLoss(pa, pb, sgn, tol), n_traj, node_capacity(max_leaves), **window)
+    return TreeGrower(X, step_traj, y, n_traj, max_leaves, crit)
+
+
+def _wrong_now(gr: TreeGrower) -> int:
+    return gr.criterion.loss.count(gr.G)
 
 # -------------------------------------------------------------------------------------------------
 # brute force: rebuild every candidate tree and recompute its loss from scratch
@@ -100,21 +111,21 @@ def test_fast_01_search_equals_brute_force(seed: int) -> None:
         X, y, step_traj, n_traj, pa, pb, sgn, tol = _random_problem(rng)
         window = int(rng.choice([1, 2, 3, 256]))
         leaf_window = int(rng.choice([1, 2, 4]))
-        gr = TreeGrower(X, step_traj, y, n_traj, pa, pb, sgn, tol, max_leaves=8,
+        gr = _grower_01(X, step_traj, y, n_traj, pa, pb, sgn, tol, max_leaves=8,
                         window=window, leaf_window=leaf_window)
         mine = np.zeros(len(y), dtype=np.int64)  # the brute force's own partition
         while len(gr.leaves) < 8:
             brute = _brute_best_01(X, y, step_traj, n_traj, pa, pb, sgn, tol, gr.leaf_of_step)
-            assert gr.wrong == _wrong(gr.leaf_of_step, y, step_traj, n_traj, pa, pb, sgn, tol)
-            fast_any = gr.best_split_01(use_bound=False)
-            fast = gr.best_split_01(use_bound=True)
+            assert _wrong_now(gr) == _wrong(gr.leaf_of_step, y, step_traj, n_traj, pa, pb, sgn, tol)
+            fast_any = gr.criterion.best_split(gr, use_bound=False)
+            fast = gr.criterion.best_split(gr, use_bound=True)
             if brute is None:
                 assert fast_any is None and fast is None
                 break
             checked += 1
             loss, node, f, pos = fast_any
             assert (loss, node, f, gr.threshold_at(node, f, pos)) == brute
-            if brute[0] < gr.wrong:
+            if brute[0] < _wrong_now(gr):
                 improving += 1
                 assert fast is not None and fast == fast_any
             else:
@@ -134,11 +145,11 @@ def test_fast_var_search_equals_brute_force(seed: int) -> None:
     rng = np.random.default_rng(2000 + seed)
     for _ in range(30):
         X, y, step_traj, n_traj, pa, pb, sgn, tol = _random_problem(rng)
-        gr = TreeGrower(X, step_traj, y, n_traj, pa, pb, sgn, tol, max_leaves=6)
         min_diff = 1e-9 * np.abs(y).max()
+        gr = TreeGrower(X, step_traj, y, n_traj, 6, VarianceSplit(min_diff, node_capacity(6)))
         while len(gr.leaves) < 6:
             brute = _brute_best_var(X, y, gr.leaf_of_step, min_diff)
-            fast = gr.best_split_var()
+            fast = gr.best_split()
             if brute is None:
                 assert fast is None
                 break
@@ -161,10 +172,10 @@ def test_fast_search_matches_brute_force_at_moderate_scale() -> None:
     pb = (pa + rng.integers(1, n_traj, 150)) % n_traj
     sgn = np.where(g[pa] > g[pb], 1.0, -1.0) * np.where(rng.random(150) < 0.1, -1.0, 1.0)
     tol = 1e-9 * lengths.max() * np.abs(y).max()
-    gr = TreeGrower(X, step_traj, y, n_traj, pa, pb, sgn, tol, max_leaves=6, window=16, leaf_window=2)
+    gr = _grower_01(X, step_traj, y, n_traj, pa, pb, sgn, tol, max_leaves=6, window=16, leaf_window=2)
     while len(gr.leaves) < 6:
         brute = _brute_best_01(X, y, step_traj, n_traj, pa, pb, sgn, tol, gr.leaf_of_step)
-        loss, node, f, pos = gr.best_split_01(use_bound=False)
+        loss, node, f, pos = gr.criterion.best_split(gr, use_bound=False)
         assert (loss, node, f, gr.threshold_at(node, f, pos)) == brute
         gr.split(node, f, gr.threshold_at(node, f, pos))
 
@@ -217,7 +228,7 @@ def test_pruning_sequence_is_nested_and_ends_at_the_root(paper_problem, split) -
         assert not is_leaf[node] and is_leaf[left[node]] and is_leaf[right[node]]
         is_leaf[node] = True
         assert step["n_leaves"] == prev["n_leaves"] - 1
-        assert step["objective"] == pytest.approx(step["loss_01"] + fi["alpha"] * step["n_leaves"])
+        assert step["objective"] == pytest.approx(step["loss"] + fi["alpha"] * step["n_leaves"])
     assert seq[-1]["n_leaves"] == 1 and is_leaf[0]
     # the kept tree is the sequence's minimiser (ties to the smaller tree), and its loss is the recorded one
     objectives = [s["objective"] for s in seq]
@@ -289,13 +300,13 @@ def test_numpy_and_torch_predict_agree(paper_problem, paper_tree) -> None:
 
 
 def test_fit_details(paper_problem) -> None:
-    """Unused trajectories are left out and reported; ties only inform g; RewardTree.fit delegates."""
+    """Unused trajectories are left out and reported; ties only inform g."""
     pr = paper_problem
     keep = ~np.isin(pr.a, [3, 7]) & ~np.isin(pr.b, [3, 7])
     p = pr.p[keep].copy()
     p[:20] = 0.5
-    tree = RewardTree.fit(pr.X, pr.traj, (pr.a[keep], pr.b[keep], p), split="var", max_leaves=20,
-                          feature_names=pr.feature_names)
+    tree = fit_reward_tree(pr.X, pr.traj, pr.a[keep], pr.b[keep], p, split="var", max_leaves=20,
+                           feature_names=pr.feature_names)
     fi = tree.fit_info
     assert fi["unused_traj"] == [3, 7] and fi["n_used"] == 198
     assert fi["n_ties"] == 20 and fi["n_strict"] == keep.sum() - 20

@@ -159,8 +159,48 @@ def test_bad_options(tmp_path, capsys) -> None:
     t = _write(tmp_path / "t.csv", GOOD_T)
     p = _write(tmp_path / "p.csv", GOOD_P)
     base = ["fit", "--trajectories", str(t), "--preferences", str(p), "--out", str(tmp_path / "x.json")]
-    for extra, expect in ((["--split", "gini"], "split must be one of"), (["--alpha", "-1"], "alpha must be"),
-                          (["--max-leaves", "0"], "'--max-leaves'"), (["--features", "alt,nope"], "'nope'"),
-                          (["--sign", "up"], "return_sign must be")):
-        code, _, err = run(base + extra, capsys)
+    paper = base + ["--recipe", "paper"]
+    for argv, expect in ((paper + ["--split", "gini"], "split must be one of"),
+                         (paper + ["--alpha", "-1"], "alpha must be"),
+                         (base + ["--max-leaves", "0"], "'--max-leaves'"),
+                         (base + ["--features", "alt,nope"], "'nope'"),
+                         (base + ["--sign", "up"], "--sign must be one of positive, negative, auto, got 'up'"),
+                         (base + ["--recipe", "cart"], "--recipe must be one of paper, jetx, got 'cart'"),
+                         (base + ["--folds", "4"], "folds must be an integer from 2 to the number of "
+                                                   "preferences (3), got 4"),
+                         (base + ["--split", "var"], "--split and --alpha belong to --recipe paper"),
+                         (paper + ["--folds", "2"], "--folds belongs to --recipe jetx")):
+        code, _, err = run(argv, capsys)
         assert code == 2 and expect in err and err.count("\n") == 1, err
+
+
+def test_tiny_graph_falls_back_and_says_so(tmp_path, capsys) -> None:
+    """Three preferences: too few to cross-validate (jetx) or to hold some out (paper, --sign auto)."""
+    t = _write(tmp_path / "t.csv", GOOD_T)
+    p = _write(tmp_path / "p.csv", GOOD_P)
+    base = ["fit", "--trajectories", str(t), "--preferences", str(p), "--out", str(tmp_path / "x.json")]
+    code, out, err = run(base, capsys)
+    assert code == 0, err
+    assert "too few strict preferences (3) to cross-validate" in err and "BIC test" in out
+    code, out, err = run(base + ["--recipe", "paper"], capsys)
+    assert code == 0, err
+    assert "too few preferences to hold some out" in out and "chosen on the training 0-1 loss" in out
+
+
+def test_both_recipes_write_trees_that_render(tmp_path, capsys) -> None:
+    """Each recipe's tree round-trips through its JSON file and renders in `jetx tree` and `jetx explain`."""
+    for recipe in ("paper", "jetx"):
+        out = tmp_path / f"{recipe}.json"
+        code, stdout, err = run(["fit", "--trajectories", str(EXAMPLE_T), "--preferences", str(EXAMPLE_P),
+                                 "--out", str(out), "--recipe", recipe], capsys)
+        assert code == 0, err
+        assert f"{recipe} recipe" in stdout
+        tree = RewardTree.load(str(out))
+        assert RewardTree.from_json(tree.to_json()) == tree
+        code, dot, err = run(["tree", str(out), "--out", str(tmp_path / f"{recipe}.dot")], capsys)
+        assert code == 0, err
+        text = (tmp_path / f"{recipe}.dot").read_text()
+        assert all(f"leaf {leaf}" in text for leaf in tree.leaves())
+        code, story, err = run(["explain", str(out), "--leaf", "1"], capsys)
+        assert code == 0, err
+        assert "leaf 1 of" in story

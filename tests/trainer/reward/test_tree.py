@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from jetx.errors import JetxError
-from jetx.trainer.reward.tree import LeafProvenance, RewardTree
+from jetx.trainer.reward.tree import LeafProvenance, LinearLeaves, RewardTree
 from jetx.trainer.reward.export import export_text
 
 NAMES = ["dist", "alt"]
@@ -75,8 +75,11 @@ def test_json_round_trip_is_exact_and_versioned():
     assert again == tree
     assert again.to_json() == text
     data = json.loads(text)
-    assert data["schema"] == "jetx.reward_tree" and data["version"] == 1
+    assert data["schema"] == "jetx.reward_tree" and data["version"] == 2
+    assert "linear" not in data  # constant leaves only
     assert data["provenance"]["1"]["n_steps"] == [2, 5]
+    data["version"] = 1  # written before linear leaves existed: still loads
+    assert RewardTree.from_dict(data) == tree
     data["version"] = 99
     with pytest.raises(JetxError, match="newer"):
         RewardTree.from_dict(data)
@@ -94,6 +97,45 @@ def test_bad_json_gives_one_line_errors(text, message):
 def test_malformed_structure_is_rejected():
     with pytest.raises(JetxError, match="exactly one parent|distinct"):
         RewardTree(NAMES, [0, -1, -1], [1.0, np.nan, np.nan], [1, -1, -1], [1, -1, -1], [0, 1, 2])
+
+
+def linear_tree() -> RewardTree:
+    """small_tree with leaf 3 linear in dist: reward 0.5 - 0.1 (clip(dist, 43.3, 80) - 60), and leaf 2
+    linear in alt and dist: 2 + 0.5 (clip(alt, 50, 70) - 60) + 0.2 (clip(dist, 0, 43.3) - 20)."""
+    t = small_tree()
+    lin = LinearLeaves.constant(t.n_nodes, 2)
+    lin.feature[4, 0], lin.slope[4, 0], lin.centre[4, 0], lin.low[4, 0], lin.high[4, 0] = 0, -0.1, 60.0, 43.3, 80.0
+    lin.feature[3], lin.slope[3], lin.centre[3] = [1, 0], [0.5, 0.2], [60.0, 20.0]
+    lin.low[3], lin.high[3] = [50.0, 0.0], [70.0, 43.3]
+    return RewardTree(t.feature_names, t.feature, t.threshold, t.left, t.right, t.value,
+                      provenance=t.provenance, fit_info=t.fit_info, linear=lin)
+
+
+def test_linear_leaves_predict_clip_and_round_trip():
+    tree = linear_tree()
+    X = np.array([[10.0, 10.0], [60.0, 60.0], [70.0, 60.0], [200.0, 60.0], [43.3, 55.0], [10.0, 90.0]])
+    # leaf 1 constant; leaf 3 is 0.5 - 0.1 (dist - 60), dist clipped to [43.3, 80]; leaf 2 two terms
+    np.testing.assert_allclose(tree.predict(X), [-9.4, 0.5, -0.5, -1.5, 0.5 + 0.1 * 16.7, 2 + 5 - 2])
+    for dtype in (torch.float32, torch.float64):
+        np.testing.assert_allclose(tree.predict(torch.tensor(X, dtype=dtype)).numpy(), tree.predict(X), rtol=1e-6)
+    assert tree.is_linear(3) and tree.is_linear(2) and not tree.is_linear(1)
+    assert tree.leaf_formula(3) == "6.5 - 0.1 x dist" and tree.leaf_formula(1) == "-9.400"
+    assert tree.leaf_formula(2) == "-32 + 0.5 x alt + 0.2 x dist"
+    assert tree.leaf_clips(3) == [("dist", 43.3, 80.0)] and tree.leaf_clips(1) == []
+    assert tree.leaf_reward_range(3) == pytest.approx((-1.5, 2.17))
+    assert "leaf 3: reward = 6.5 - 0.1 x dist (dist 43.3..80)" in export_text(tree)
+    text = tree.to_json()
+    assert json.loads(text)["linear"]["feature"] == [[-1, -1], [-1, -1], [-1, -1], [1, 0], [0, -1]]
+    again = RewardTree.from_json(text)
+    assert again == tree and np.array_equal(again.predict(X), tree.predict(X))
+
+
+def test_bad_linear_leaves_are_rejected():
+    t = small_tree()
+    lin = LinearLeaves.constant(t.n_nodes)
+    lin.feature[0, 0], lin.slope[0, 0] = 1, 1.0  # an internal node
+    with pytest.raises(JetxError, match="only leaves may be linear"):
+        RewardTree(t.feature_names, t.feature, t.threshold, t.left, t.right, t.value, linear=lin)
 
 
 def test_export_text_prints_indented_rules_with_counts():

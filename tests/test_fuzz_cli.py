@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from jetx.cli import main
+from jetx.trainer.reward.tree import SCHEMA_VERSION
 from jetx.viz.sample_run import make_sample_run
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
@@ -121,7 +122,15 @@ def _bad_trees() -> dict[str, bytes]:
     d = t(); d["version"] = 0; cases["version_0"] = d
     d = t(); d["version"] = "1"; cases["version_string"] = d
     d = t(); d["version"] = True; cases["version_bool"] = d
-    d = t(); d["version"] = 2; cases["version_future"] = d
+    d = t(); d["version"] = SCHEMA_VERSION + 1; cases["version_future"] = d
+    lin = {"feature": [[-1]] * 5, "slope": [[0.0]] * 5, "centre": [[0.0]] * 5, "low": [[0.0]] * 5, "high": [[0.0]] * 5}
+    d = t(); d["version"] = 2; d["linear"] = {**lin, "feature": [[0], [-1], [-1], [-1], [-1]],
+                                             "slope": [[1.0], [0.0], [0.0], [0.0], [0.0]]}
+    cases["linear_internal_node"] = d
+    d = t(); d["version"] = 2; d["linear"] = {**lin, "slope": [[0.0]] * 4}; cases["linear_short"] = d
+    d = t(); d["version"] = 2; d["linear"] = {**lin, "feature": [[-1], [7], [-1], [-1], [-1]],
+                                             "slope": [[0.0], [1.0], [0.0], [0.0], [0.0]]}
+    cases["linear_feature_index"] = d
     d = t(); d["nodes"]["left"][2] = 2; cases["self_cycle"] = d
     d = t(); d["nodes"] = {"feature": [0, -1, -1, 0, -1], "threshold": [0.5, None, None, 0.1, None],
                            "left": [1, -1, -1, 3, -1], "right": [2, -1, -1, 4, -1], "value": [0, 1, 2, 0, 3]}

@@ -15,7 +15,7 @@ from jetx.trainer.reward.fit import TreeFitWarning, fit_reward_tree
 from jetx.trainer.reward.synth import synthetic_problem
 from jetx.trainer.reward.tree import RewardTree
 
-SNAPSHOT = Path(__file__).parent / "snapshots" / "paper_trees.json"
+SNAPSHOT = Path(__file__).parents[2] / "snapshots" / "paper_trees.json"
 
 
 def _snapshot_problem(case: dict) -> tuple:

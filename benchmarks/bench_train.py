@@ -40,7 +40,9 @@ def main() -> None:
     ap.add_argument("--run", help="keep the run in this folder (default: a temporary one, removed)")
     args = ap.parse_args()
 
-    from jetx.trainer.loop.online import TrainConfig, reference_settings, train, with_overrides
+    from jetx.trainer.loop.config import TrainConfig, with_overrides
+
+    from jetx.trainer.loop.online import reference_settings, train
     from jetx.trainer.loop.orr_reference import load_reference
     from jetx.trainer.commands.train import read_config_file
 

@@ -2,7 +2,7 @@
 """Benchmark: does `jetx view` stay interactive with all trajectories of a run shown?
 
 Starts the viewer on a free loopback port with every trajectory of a run shown (default: a synthetic
-200-trajectory Chase run from `jetx.viz.sample_run`), opens it in headless Chromium (Debian's
+200-trajectory Chase run from `jetx.viz.scene.sample_run`), opens it in headless Chromium (Debian's
 /usr/bin/chromium through playwright, software WebGL: SwiftShader), chooses a trajectory, presses Play and
 counts for a few seconds:
 
@@ -116,9 +116,9 @@ def main() -> None:
 
     from playwright.sync_api import sync_playwright
 
-    from jetx.viz.run_data import load_run_view
-    from jetx.viz.sample_run import make_sample_run
-    from jetx.viz.viewer import Viewer
+    from jetx.viz.scene.run_view import load_run_view
+    from jetx.viz.scene.sample_run import make_sample_run
+    from jetx.viz.scene.viewer import Viewer
 
     tmp = tempfile.TemporaryDirectory()
     run_dir = args.run or make_sample_run(Path(tmp.name) / "bench-run", task="chase", n_trajectories=200)

@@ -31,7 +31,7 @@ from scipy.stats import kendalltau
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from jetx.trainer.flight.features import FEATURE_NAMES  # noqa: E402
-from jetx.trainer.loop.online import TrainConfig  # noqa: E402
+from jetx.trainer.loop.config import TrainConfig  # noqa: E402
 from jetx.trainer.loop.orr_reference import ReferenceData, asset_path  # noqa: E402
 from jetx.trainer.reward.nn import NNConfig, NNRewardModel  # noqa: E402
 

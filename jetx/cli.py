@@ -359,7 +359,7 @@ def view_cmd(
     leaf: Optional[int] = typer.Option(None, "--leaf", help="Start with only the trajectories visiting this leaf."),
 ) -> None:
     """Serve a 3D web viewer of the run's flights, coloured by leaf or return, until Ctrl-C."""
-    from jetx.viz.viewer import serve
+    from jetx.viz.scene.viewer import serve
 
     serve(run, update=update, host=host, port=port, traj=traj, leaf=leaf, out=typer.echo)
 
@@ -377,8 +377,8 @@ def replay_cmd(
     ref_alt: Optional[float] = typer.Option(None, "--ref-alt", help="Tacview: ground altitude there, m (default 0)."),
 ) -> None:
     """Write trajectories as a Rerun recording (.rrd, or --spawn) or a Tacview flight file (.acmi)."""
-    from jetx.viz.acmi import Reference
-    from jetx.viz.replay import replay
+    from jetx.viz.scene.acmi import Reference
+    from jetx.viz.scene.replay import replay
 
     ref = None
     if ref_lat is not None or ref_lon is not None or ref_alt is not None:

@@ -28,7 +28,9 @@ def main() -> None:
     ap.add_argument("--config", help="JSON file of TrainConfig settings (planner, counts)")
     args = ap.parse_args()
 
-    from jetx.trainer.loop.online import TrainConfig, reference_settings, with_overrides
+    from jetx.trainer.loop.config import TrainConfig, with_overrides
+
+    from jetx.trainer.loop.online import reference_settings
     from jetx.trainer.loop.orr_reference import asset_path, build_reference
     from jetx.trainer.commands.train import read_config_file
 

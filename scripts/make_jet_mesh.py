@@ -3,7 +3,7 @@
 
 The shape is a rough F-16 silhouette at life size: 15 m long, 9.5 m span. Body frame, metres:
 x forward (nose at +7.5), y left wing, z up, origin near the centre of gravity, which is the frame
-`jetx.viz.geometry.body_matrix` poses. Parts: a fuselage lofted through octagonal sections, a
+`jetx.viz.scene.geometry.body_matrix` poses. Parts: a fuselage lofted through octagonal sections, a
 canopy, two trapezoidal wings, two horizontal stabilisers and a fin, each a closed solid with outward
 triangle winding (so single-sided rendering works).
 

@@ -18,7 +18,7 @@ import pytest
 
 from jetx.cli import main
 from jetx.trainer.reward.tree import SCHEMA_VERSION
-from jetx.viz.sample_run import make_sample_run
+from jetx.viz.scene.sample_run import make_sample_run
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 TRAJ_CSV = str(EXAMPLES / "tiny_trajectories.csv")

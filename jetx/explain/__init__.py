@@ -2,7 +2,7 @@
 
 Modules, one job each:
 
-* `source`: `ExplainSource`, a tree with the data and preferences behind it (`load_run`, `load_files`,
+* `source`: `ExplainSource`, a tree with the data and preferences behind it (`load_run_source`, `load_files`,
   `load_source`);
 * `graph`: the preference graph as a networkx DiGraph;
 * `leaf`: `leaf_trace`, how eq. reward_prediction produced a leaf's reward;
@@ -20,12 +20,12 @@ from jetx.explain.compare import LeafComparison, compare_leaves
 from jetx.explain.counterfactual import StepExplanation, explain_step
 from jetx.explain.graph import preference_graph
 from jetx.explain.leaf import LeafTrace, leaf_trace
-from jetx.explain.source import ExplainSource, load_files, load_run, load_source, source_from_arrays
+from jetx.explain.source import ExplainSource, load_files, load_run_source, load_source, source_from_arrays
 from jetx.explain.story import Story, story
 from jetx.explain.summary import TreeSummary, tree_summary
 
 __all__ = [
     "ExplainSource", "LeafComparison", "LeafTrace", "StepExplanation", "Story", "TreeSummary",
     "compare_leaves", "explain_command", "explain_step", "explanation", "leaf_trace", "load_files",
-    "load_run", "load_source", "preference_graph", "render", "source_from_arrays", "story", "tree_summary",
+    "load_run_source", "load_source", "preference_graph", "render", "source_from_arrays", "story", "tree_summary",
 ]

@@ -162,7 +162,7 @@ class LeafComparison:
         ]
         n = len(self.preferences)
         if n == 0:
-            lines.append(f"no preference compares a trajectory of one group with one of the other")
+            lines.append("no preference compares a trajectory of one group with one of the other")
             return lines
         lines.append(
             f"{n} preference{'s' * (n != 1)} compare the two groups: the leaf {a} side won {self.won_a}, "

@@ -2,7 +2,7 @@
 
 `ExplainSource` bundles a `RewardTree` with the trajectory-data contract of docs/architecture.md
 (`X`, `traj`, preferences `a`, `b`, `p`), the return estimate g of each trajectory, optional per-step
-oracle rewards and the task. It is loaded either from a run store (`load_run`, one reward-model update
+oracle rewards and the task. It is loaded either from a run store (`load_run_source`, one reward-model update
 of a `jetx train` run) or from `jetx fit` inputs plus the tree JSON it wrote (`load_files`); `load_source`
 picks by looking at the target. Explanations only read it.
 
@@ -357,7 +357,7 @@ def source_from_arrays(
     return src
 
 
-def load_run(run: str | Path, update: int | None = None) -> ExplainSource:
+def load_run_source(run: str | Path, update: int | None = None) -> ExplainSource:
     """One update of a `jetx train` run (default the last), with all its trajectories.
 
     Raises:
@@ -490,7 +490,7 @@ def load_source(
     if is_run:
         if trajectories is not None or preferences is not None:
             raise JetxError(f"{target} is a run: --trajectories/--preferences only go with a tree JSON")
-        source = load_run(path, update)
+        source = load_run_source(path, update)
         if task is not None and source.task is not None and task != source.task:
             raise JetxError(f"{target} is a '{source.task}' run, not '{task}'")
         return source

@@ -52,9 +52,9 @@ from jetx.label.queue import DEFAULT_K_BATCH, MODES, Pair, build_queue, pair_key
 from jetx.trainer.loop.query import check_strategy
 from jetx.trainer.loop.store import RunStore, store_path
 from jetx.trainer.flight.trajectory import Trajectory
-from jetx.viz.mesh import JET_LENGTH_M, jet_mesh
-from jetx.viz.playback import move_camera, playback_frames
-from jetx.viz.paths import (
+from jetx.viz.scene.mesh import JET_LENGTH_M, jet_mesh
+from jetx.viz.scene.playback import move_camera, playback_frames
+from jetx.viz.scene.paths import (
     RJ_SAMPLES_PER_STEP,
     SCENE_UNIT_M,
     SELECTED_SAMPLES_PER_STEP,
@@ -65,8 +65,8 @@ from jetx.viz.paths import (
     to_scene,
     top_camera,
 )
-from jetx.viz.run_data import TrajView
-from jetx.viz.viewer import DEFAULT_FPS, SLIDER_HZ, SPEEDS, add_ground, check_port_free, is_loopback
+from jetx.viz.scene.run_view import TrajView
+from jetx.viz.scene.viewer import DEFAULT_FPS, SLIDER_HZ, SPEEDS, add_ground, check_port_free, is_loopback
 
 DEFAULT_PORT = 8090
 A_RGB = (30, 90, 200)

@@ -110,7 +110,7 @@ class SweepData:
 def _defaults() -> dict[str, Any]:
     from dataclasses import fields
 
-    from jetx.trainer.loop.online import TrainConfig
+    from jetx.trainer.loop.config import TrainConfig
 
     d = TrainConfig()
     return {f.name: getattr(d, f.name) for f in fields(TrainConfig) if f.name not in NOT_FACTORS}

@@ -32,7 +32,7 @@ from jetx.errors import JetxError
 RESULT_FORMAT = "jetx.run-result"
 RESULT_VERSION = 1
 NOT_FACTORS = ("task", "model", "seed", "torch_threads", "dynamics", "annotator")
-# metric names of the learning-curve panels (jetx.viz.data.METRICS keys) -> the loop's metric keys
+# metric names of the learning-curve panels (jetx.viz.report_data.METRICS keys) -> the loop's metric keys
 _METRIC_KEYS = {"reward_corr": "eval_pearson", "rank_corr": "eval_kendall"}
 
 
@@ -140,7 +140,7 @@ def read_run(run_dir: Path, eval_rollouts: int | None = None, result_file: str =
     `result_file` is the sweep job's result next to the store (timings, memory, error), if any.
     """
     from jetx.trainer.loop.evaluate import stored_evaluation
-    from jetx.trainer.loop.online import load_config
+    from jetx.trainer.loop.config import load_config
     from jetx.trainer.loop.store import RunStore
 
     with RunStore.open(run_dir, readonly=True) as store:

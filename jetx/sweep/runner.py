@@ -123,7 +123,7 @@ def check_output(out: Path, spec: SweepSpec) -> dict[str, Any] | None:
 def run_state(run_dir: Path, eval_rollouts: int) -> tuple[str, int]:
     """('finished' | 'partial' | 'new', episodes committed) of one run folder."""
     from jetx.trainer.loop.evaluate import stored_evaluation
-    from jetx.trainer.loop.online import load_config
+    from jetx.trainer.loop.config import load_config
     from jetx.trainer.loop.store import RunStore, store_path
 
     if not store_path(run_dir).exists():
@@ -154,7 +154,7 @@ def episodes_done(run_dir: Path) -> int:
 
 def _check_existing(run_dir: Path, want: dict[str, Any], name: str) -> None:
     """JetxError if a run folder already holds a run with other settings than planned."""
-    from jetx.trainer.loop.online import load_config
+    from jetx.trainer.loop.config import load_config
     from jetx.trainer.loop.store import RunStore, store_path
 
     if not store_path(run_dir).exists():

@@ -20,7 +20,7 @@ Example (the paper's sensitivity study is ``sweeps/sensitivity.toml``)::
     error_rate = [0.1, 0.2, 0.3, 0.4, 0.45]
     gamma = [0.98, 0.95, 0.9, 0.8]
 
-Settings in ``[base]`` and ``[vary]`` are the fields of `jetx.trainer.loop.online.TrainConfig` (``episodes``,
+Settings in ``[base]`` and ``[vary]`` are the fields of `jetx.trainer.loop.config.TrainConfig` (``episodes``,
 ``prefs``, ``beta``, ``gamma``, ``epsilon``, ``alpha``, ``max_leaves``, the planner and reference settings,
 ``dynamics``) plus ``error_rate``: a target oracle mistake rate that the runner turns into a Bradley-Terry
 temperature beta per task, calibrated on the task's evaluation dataset as the paper did (``0`` means
@@ -53,7 +53,7 @@ FIXED_KEYS = ("task", "model", "seed")  # set by the grid, not by [base]/[vary]
 
 def _train_fields() -> dict[str, Any]:
     """TrainConfig field name -> default (read live, so new loop settings become sweepable)."""
-    from jetx.trainer.loop.online import TrainConfig
+    from jetx.trainer.loop.config import TrainConfig
 
     return {f.name: getattr(TrainConfig(), f.name) for f in fields(TrainConfig)}
 
@@ -61,7 +61,7 @@ def _train_fields() -> dict[str, Any]:
 def _field_kind(key: str) -> type:
     """The value type of a TrainConfig field: its default's, or for a None default its annotation's
     (``float | None`` -> float; str otherwise)."""
-    from jetx.trainer.loop.online import TrainConfig
+    from jetx.trainer.loop.config import TrainConfig
 
     default = _train_fields()[key]
     if default is not None:
@@ -113,7 +113,7 @@ class RunPlan:
 
     def config(self, beta: float | None = None) -> Any:
         """The run's `TrainConfig` (beta: the calibrated temperature, for runs that need one)."""
-        from jetx.trainer.loop.online import TrainConfig
+        from jetx.trainer.loop.config import TrainConfig
 
         settings = dict(self.settings)
         if self.error_rate is not None:
@@ -274,7 +274,7 @@ def _check_setting(where: str, table: str, key: str, value: Any) -> Any:
 def parse_spec(data: dict[str, Any], source: str = "<spec>") -> SweepSpec:
     """A `SweepSpec` from the TOML's decoded tables; JetxError (naming `source` and the key) if bad."""
     from jetx.trainer.flight.task_names import TASKS
-    from jetx.trainer.loop.online import MODELS
+    from jetx.trainer.loop.config import MODELS
 
     where = source
     for key in data:

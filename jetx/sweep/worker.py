@@ -184,7 +184,8 @@ def write_json(path: str | Path, data: dict[str, Any]) -> None:
 
 
 def _prepare(job: dict[str, Any]) -> dict[str, Any]:
-    from jetx.trainer.loop.online import TrainConfig, reference_settings
+    from jetx.trainer.loop.config import TrainConfig
+    from jetx.trainer.loop.online import reference_settings
     from jetx.trainer.loop.orr_reference import cache_path, load_reference
 
     cfg = TrainConfig.from_dict(job["config"], source=f"sweep job {job['name']}")
@@ -213,7 +214,7 @@ def _usable_store(run_dir: Path) -> bool:
     file holds nothing worth keeping (no episode was committed), so the run starts afresh.
     """
     from jetx.errors import JetxError
-    from jetx.trainer.loop.online import load_config
+    from jetx.trainer.loop.config import load_config
     from jetx.trainer.loop.store import RunStore, store_path
 
     path = store_path(run_dir)
@@ -247,7 +248,8 @@ def _usable_store(run_dir: Path) -> bool:
 def _run(job: dict[str, Any]) -> dict[str, Any]:
     from jetx.errors import JetxError
     from jetx.trainer.loop.evaluate import evaluate_run, stored_evaluation
-    from jetx.trainer.loop.online import TrainConfig, resume, train
+    from jetx.trainer.loop.config import TrainConfig
+    from jetx.trainer.loop.online import resume, train
     from jetx.trainer.loop.store import RunStore
 
     run_dir = Path(job["run_dir"])

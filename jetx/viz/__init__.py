@@ -3,7 +3,7 @@
 From Python or a notebook::
 
     from jetx import viz
-    run = viz.load_run("runs/chase-tree-0")          # read-only
+    run = viz.load_report_data("runs/chase-tree-0")  # read-only
     viz.learning_curves([run]).show()               # paper Figure 4 a-e
     viz.reward_scatter(run).show()                  # Figure 7b
     viz.trajectory_plot(run, ["alt", "dist"]).show()  # Figure 5
@@ -12,7 +12,7 @@ From Python or a notebook::
     viz.render_tree("runs/chase-tree-0", "tree.svg", features="dist,alt")
     viz.build_report(["runs/chase-tree-0"], "report.html", traj=[191])
 
-3D flights (docs/viewer.md)::
+3D flights (`jetx.viz.scene`, docs/viewer.md)::
 
     view = viz.load_run_view("runs/chase-tree-0")   # trajectories with leaves, rewards (read-only)
     with viz.Viewer(view, port=8080) as v: ...       # web viewer (viz.serve blocks until Ctrl-C)
@@ -28,9 +28,9 @@ import importlib
 from typing import Any
 
 _EXPORTS = {
-    "load_run": "jetx.viz.data",
-    "load_tree": "jetx.viz.data",
-    "RunData": "jetx.viz.data",
+    "load_report_data": "jetx.viz.report_data",
+    "load_tree": "jetx.viz.report_data",
+    "RunData": "jetx.viz.report_data",
     "RewardScale": "jetx.viz.colors",
     "tree_graph": "jetx.viz.trees",
     "feature_subtree": "jetx.viz.trees",
@@ -45,18 +45,18 @@ _EXPORTS = {
     "reward_timeline": "jetx.viz.plots",
     "build_report": "jetx.viz.report",
     # 3D viewers: web viewer, Rerun and Tacview replays
-    "load_run_view": "jetx.viz.run_data",
-    "RunView": "jetx.viz.run_data",
-    "TrajView": "jetx.viz.run_data",
-    "Viewer": "jetx.viz.viewer",
-    "serve": "jetx.viz.viewer",
-    "replay": "jetx.viz.replay",
-    "write_rrd": "jetx.viz.rerun_export",
-    "write_acmi": "jetx.viz.acmi",
-    "read_acmi": "jetx.viz.acmi",
-    "Reference": "jetx.viz.acmi",
-    "make_sample_run": "jetx.viz.sample_run",
-    "jet_mesh": "jetx.viz.mesh",
+    "load_run_view": "jetx.viz.scene.run_view",
+    "RunView": "jetx.viz.scene.run_view",
+    "TrajView": "jetx.viz.scene.run_view",
+    "Viewer": "jetx.viz.scene.viewer",
+    "serve": "jetx.viz.scene.viewer",
+    "replay": "jetx.viz.scene.replay",
+    "write_rrd": "jetx.viz.scene.rerun_export",
+    "write_acmi": "jetx.viz.scene.acmi",
+    "read_acmi": "jetx.viz.scene.acmi",
+    "Reference": "jetx.viz.scene.acmi",
+    "make_sample_run": "jetx.viz.scene.sample_run",
+    "jet_mesh": "jetx.viz.scene.mesh",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -1,6 +1,6 @@
 """Plotly figures of runs and reward trees, after the paper's Figures 4, 5 and 7.
 
-Each function takes a `RunData` (or a run folder, loaded with `jetx.viz.load_run`) and returns a
+Each function takes a `RunData` (or a run folder, loaded with `jetx.viz.load_report_data`) and returns a
 `plotly.graph_objects.Figure`, so they work the same in a notebook (`fig.show()`), in a script
 (`fig.write_html(...)`) and inside `jetx report`:
 
@@ -30,8 +30,8 @@ from plotly.colors import qualitative, sample_colorscale
 from plotly.subplots import make_subplots
 
 from jetx.errors import JetxError
-from jetx.viz.colors import REGRET_COLORSCALE, RewardScale, format_number, leaf_reward_text, reward_text
-from jetx.viz.data import METRICS, RunData, load_run, parse_features
+from jetx.viz.colors import REGRET_COLORSCALE, RewardScale, format_number, leaf_reward_text
+from jetx.viz.report_data import METRICS, RunData, load_report_data, parse_features
 from jetx.viz.trees import feature_subtree
 
 RunLike = RunData | str | Path
@@ -39,7 +39,7 @@ _GROUP_COLOURS = qualitative.D3
 
 
 def _as_run(run: RunLike) -> RunData:
-    return run if isinstance(run, RunData) else load_run(run)
+    return run if isinstance(run, RunData) else load_report_data(run)
 
 
 def _rgba(colour: str, alpha: float) -> str:

@@ -33,7 +33,7 @@ from plotly.offline import get_plotlyjs
 from jetx.errors import JetxError
 from jetx.trainer.reward.tree import RewardTree
 from jetx.viz.colors import RewardScale, format_number, leaves_text, reward_text
-from jetx.viz.data import RunData, load_run, parse_features
+from jetx.viz.report_data import RunData, load_report_data, parse_features
 from jetx.viz.plots import (
     learning_curves,
     partition_plot,
@@ -213,7 +213,7 @@ def build_report(
     if not paths:
         raise JetxError("no runs given")
     require_dot()
-    datas = [load_run(p, update=update if i == 0 else None) for i, p in enumerate(paths)]
+    datas = [load_report_data(p, update=update if i == 0 else None) for i, p in enumerate(paths)]
     detail = next((d for d in datas if d.tree is not None), None)
 
     parts: dict[str, str] = {}
@@ -351,7 +351,7 @@ def _tree_section(detail: RunData, names: list[str]) -> str:
 
 def _explanations(detail: RunData, traj_ids: list[int]) -> str:
     tree = detail.require_tree()
-    from jetx.explain.source import load_run as explain_load_run
+    from jetx.explain.source import load_run_source
 
     note = ""
     if not traj_ids:
@@ -359,7 +359,7 @@ def _explanations(detail: RunData, traj_ids: list[int]) -> str:
         traj_ids = [best]
         note = _caption(f"No trajectories chosen (<code>--traj</code>): showing trajectory {best}, the highest "
                         "predicted return.")
-    source = explain_load_run(detail.path, detail.update.number)
+    source = load_run_source(detail.path, detail.update.number)
     caption = _caption("Read top to bottom: which rules of the tree are active at each timestep (consecutive "
                        "timesteps in one leaf merged), the leaf's reward per step and in total, and the oracle's "
                        "reward beside it (paper Figure 7c). The plot shows the same trajectory's predicted reward "

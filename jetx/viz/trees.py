@@ -352,7 +352,7 @@ def diagram(
 ) -> graphviz.Digraph:
     """The diagram of a tree JSON, a run's tree (update `update`) or a RewardTree, optionally cut to
     the subtree on `features`."""
-    from jetx.viz.data import load_tree, parse_features
+    from jetx.viz.report_data import load_tree, parse_features
 
     if isinstance(source, RewardTree):
         tree, where = source, None

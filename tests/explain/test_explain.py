@@ -12,7 +12,7 @@ import pytest
 import explain_fixture as fx
 from jetx.errors import JetxError
 from jetx.explain import (
-    compare_leaves, explain_step, explanation, leaf_trace, load_run, preference_graph, render, story,
+    compare_leaves, explain_step, explanation, leaf_trace, load_run_source, preference_graph, render, story,
     tree_summary,
 )
 from jetx.explain import leaf as leaf_mod
@@ -390,16 +390,16 @@ def test_every_report_renders_in_every_format(src):
 
 def test_load_run_picks_the_update_and_its_preferences(tmp_path):
     fx.build_run(tmp_path / "run")
-    last = load_run(tmp_path / "run")
+    last = load_run_source(tmp_path / "run")
     assert (last.update, last.n_updates, last.task) == (2, 2, "chase")
     assert len(last.prefs) == 7 and last.visits == fx.VISITS and last.g == fx.G
     assert last.oracle is not None and last.oracle.tolist() == fx.arrays()[2].tolist()
-    first = load_run(tmp_path / "run", update=1)
+    first = load_run_source(tmp_path / "run", update=1)
     assert first.tree.n_leaves == 1 and first.train_ids.tolist() == [10, 11]
     assert first.prefs.id.tolist() == [4]  # only the preference given by episode 1
     assert leaf_trace(first, 1).contribution_sum == pytest.approx(0.5)
     with pytest.raises(JetxError, match="update 3 does not exist in .*valid updates are 1..2"):
-        load_run(tmp_path / "run", update=3)
+        load_run_source(tmp_path / "run", update=3)
 
 
 def test_load_run_rejects_nn_and_empty_runs(tmp_path):
@@ -407,10 +407,10 @@ def test_load_run_rejects_nn_and_empty_runs(tmp_path):
 
     fx.build_run(tmp_path / "nn", nn=True)
     with pytest.raises(JetxError, match="'nn' model, which has no rules to explain"):
-        load_run(tmp_path / "nn")
+        load_run_source(tmp_path / "nn")
     RunStore.create(tmp_path / "empty", {"task": "chase"}).close()
     with pytest.raises(JetxError, match="no reward-model updates yet"):
-        load_run(tmp_path / "empty")
+        load_run_source(tmp_path / "empty")
 
 
 def test_tree_json_alone_supports_summary_and_leaf_traces(tmp_path):
@@ -481,7 +481,7 @@ def test_run_update_before_any_preference(tmp_path):
         store.add_update(0, "tree", tree=RewardTree.single_leaf(fx.NAMES, 0.0))  # after episode 0, no prefs
         store.add_preference(11, 10, 1.0, "oracle", episode=1)
         store.add_update(1, "tree", tree=fx.make_tree())
-    s = load_run(tmp_path / "run", update=1)
+    s = load_run_source(tmp_path / "run", update=1)
     assert len(s.prefs) == 0 and s.train_ids.tolist() == [10] and s.g_origin == "none"
     tr = leaf_trace(s, 1)
     assert {c.traj: c.n_steps for c in tr.contributions} == {10: 4} and tr.contribution_sum is None

@@ -58,12 +58,12 @@ def test_text_snapshot(run_dir, capsys):
 
 
 def test_json_output_matches_the_library(run_dir, capsys):
-    from jetx.explain import load_run, story
+    from jetx.explain import load_run_source, story
 
     code, out, _ = jetx(capsys, "run", "--traj", "12", "--json")
     assert code == 0
     d = json.loads(out)
-    expect = story(load_run("run"), 12).to_dict()
+    expect = story(load_run_source("run"), 12).to_dict()
     assert d["segments"] == expect["segments"] and d["predicted_return"] == 3.5
     assert [s["leaf"] for s in d["segments"]] == [1, 5]
     code, out, _ = jetx(capsys, "run", "--compare", "1", "2", "--json")

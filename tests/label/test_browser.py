@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 
 from jetx.label.session import LabelSession
-from jetx.viz.sample_run import make_sample_run
+from jetx.viz.scene.sample_run import make_sample_run
 
 pytestmark = pytest.mark.browser
 

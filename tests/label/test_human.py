@@ -16,12 +16,12 @@ import threading
 import time
 
 import numpy as np
-import pytest
 
 from jetx.label import answers as A
 from jetx.label.experts import compare_experts
 from jetx.label.human import HumanAnnotator
-from jetx.trainer.loop.online import TrainConfig, _prefs_after, resume
+from jetx.trainer.loop.config import TrainConfig
+from jetx.trainer.loop.online import _prefs_after, resume
 from jetx.trainer.loop.store import RunStore
 
 from cheap_loop import CHEAP
@@ -50,8 +50,8 @@ def answer_open(run, who: str, only: int | None = None, spent: float = 2.0, befo
 def test_loop_waits_for_its_expert_and_resumes_after_a_kill_without_losing_answers(cache_dir, tmp_path):
     run = tmp_path / "alice-chase"
     cfg = TrainConfig(**CHEAP, task="chase", model="tree", episodes=4, prefs=5, seed=3, annotator="alice")
-    code = ("import json, sys; from jetx.trainer.loop.online import TrainConfig, train; "
-            "from jetx.label.human import HumanAnnotator; "
+    code = ("import json, sys; from jetx.trainer.loop.config import TrainConfig; "
+            "from jetx.trainer.loop.online import train; from jetx.label.human import HumanAnnotator; "
             "train(TrainConfig(**json.loads(sys.argv[1])), sys.argv[2], people=HumanAnnotator)")
     log = open(tmp_path / "train.log", "w")
     proc = subprocess.Popen([sys.executable, "-c", code, json.dumps(cfg.to_dict()), str(run)], stdout=log,

@@ -17,7 +17,7 @@ from jetx.label.proxy import Route, TokenProxy
 from jetx.label.queue import pair_key
 from jetx.label.session import LAYOUTS, LabelSession, pair_layout, strip_data, strip_series, traj_view
 from jetx.trainer.loop.store import RunStore
-from jetx.viz.sample_run import make_sample_run
+from jetx.viz.scene.sample_run import make_sample_run
 
 
 @pytest.fixture(scope="module")

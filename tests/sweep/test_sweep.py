@@ -28,7 +28,7 @@ from jetx.sweep.results import RunRecord, read_results, read_run, write_result
 from jetx.sweep.runner import MANIFEST, MANIFEST_FORMAT, MANIFEST_VERSION, SweepView, run_sweep, run_state
 from jetx.sweep.spec import load_spec, parse_spec
 from jetx.sweep.worker import calibrate_error_rate, eval_returns
-from jetx.trainer.loop.online import TrainConfig
+from jetx.trainer.loop.config import TrainConfig
 from jetx.trainer.flight.oracles import discounted_return, expected_error_rate
 from jetx.trainer.loop.store import RunStore
 from jetx.trainer.flight.trajectory import Trajectory

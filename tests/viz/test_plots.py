@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from jetx.errors import JetxError
-from jetx.viz import data as vdata
+from jetx.viz import report_data as vdata
 from jetx.viz.plots import (
     _pooled_quantiles,
     learning_curves,
@@ -22,7 +22,7 @@ from viz_runs import make_run
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     base = tmp_path_factory.mktemp("plots")
-    return [vdata.load_run(make_run(base / f"chase-tree-{s}", seed=s)) for s in range(3)]
+    return [vdata.load_report_data(make_run(base / f"chase-tree-{s}", seed=s)) for s in range(3)]
 
 
 def finite(a) -> np.ndarray:
@@ -72,7 +72,7 @@ def test_learning_curves_several_runs_show_median_and_iqr(runs):
 
 
 def test_learning_curves_note_metrics_a_run_did_not_record(tmp_path):
-    nn = vdata.load_run(make_run(tmp_path / "nn", n_traj=6, model="nn"))
+    nn = vdata.load_report_data(make_run(tmp_path / "nn", n_traj=6, model="nn"))
     assert nn.tree is None
     fig = learning_curves([nn])
     leaves_panel = [t for t in fig.data if t.xaxis == "x2"]  # no leaves for an NN: one empty trace
@@ -105,7 +105,7 @@ def test_regret_recovers_the_recorded_orr_for_every_trajectory(runs):
 
 
 def test_regret_without_metrics_is_relative(tmp_path):
-    run = vdata.load_run(make_run(tmp_path / "r", n_traj=5))
+    run = vdata.load_report_data(make_run(tmp_path / "r", n_traj=5))
     run.metrics = []
     regret, label = trajectory_regret(run)
     assert label.startswith("relative") and regret.min() == 0.0 and regret.max() == 1.0

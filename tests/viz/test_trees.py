@@ -61,9 +61,9 @@ def test_subtree_on_dist_alt_keeps_root_splits_and_collapses_the_rest(tree):
 
 
 def test_subtree_whose_root_splits_elsewhere_is_one_leaf_with_the_mean_reward(run, tree):
-    from jetx.viz.data import load_run
+    from jetx.viz.report_data import load_report_data
 
-    data = load_run(run)
+    data = load_report_data(run)
     sub = feature_subtree(tree, ["dist"])  # the root splits on alt: nothing is kept
     assert sub.tree.n_leaves == 1 and sub.collapsed == {1}
     # leaf values are leaf means of the oracle reward, so their time-weighted mean is the global mean

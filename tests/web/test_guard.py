@@ -23,7 +23,7 @@ from websockets.sync.client import connect
 
 from jetx.label.session import LabelSession
 from jetx.trainer.loop.store import RunStore
-from jetx.viz.sample_run import make_sample_run
+from jetx.viz.scene.sample_run import make_sample_run
 from jetx.web import frames
 from jetx.web.guard import Site, split_host_port
 
@@ -231,8 +231,8 @@ def test_label_session_on_open_loopback_refuses_foreign_origins(run_dir, tmp_pat
 
 
 def test_viewer_refuses_other_sites_and_serves_its_own(run_dir):
-    from jetx.viz.run_data import load_run_view
-    from jetx.viz.viewer import Viewer
+    from jetx.viz.scene.run_view import load_run_view
+    from jetx.viz.scene.viewer import Viewer
 
     before = _listening_tcp_ports()
     with Viewer(load_run_view(run_dir), port=0) as v:
@@ -270,8 +270,8 @@ def test_viewer_refuses_other_sites_and_serves_its_own(run_dir):
 
 def test_unknown_host_fails_at_once_in_one_line(run_dir):
     from jetx.errors import JetxError
-    from jetx.viz.run_data import load_run_view
-    from jetx.viz.viewer import Viewer
+    from jetx.viz.scene.run_view import load_run_view
+    from jetx.viz.scene.viewer import Viewer
 
     t0 = time.perf_counter()
     with pytest.raises(JetxError, match="cannot listen on no.such.host.invalid:0: unknown host"):

@@ -14,7 +14,8 @@ from typing import Any
 
 from jetx.errors import JetxError
 from jetx.trainer.loop.annotators import PeopleFactory
-from jetx.trainer.loop.online import DEMO, TrainConfig, TrainResult, resume, train, with_overrides
+from jetx.trainer.loop.config import DEMO, TrainConfig, with_overrides
+from jetx.trainer.loop.online import TrainResult, resume, train
 
 
 def _console(stderr: bool = False) -> Any:
@@ -106,7 +107,7 @@ def train_command(run: str | None, resume_dir: str | None, overrides: dict[str, 
     if resume_dir is not None:
         if run is not None and Path(run) != Path(resume_dir):
             raise JetxError(f"--run {run} contradicts --resume {resume_dir}; give only --resume")
-        from jetx.trainer.loop.online import load_config
+        from jetx.trainer.loop.config import load_config
         from jetx.trainer.loop.store import RunStore
 
         with RunStore.open(resume_dir, readonly=True) as store:

@@ -38,7 +38,7 @@ SERIES_FEATURES: dict[str, tuple[str, ...]] = {
 
 def load_model(store: RunStore, update: int | None = None) -> Any:
     """The reward model of an update (default the last) of a training run."""
-    from jetx.trainer.loop.online import load_config
+    from jetx.trainer.loop.config import load_config
     from jetx.trainer.reward.presets import TREE_MODELS
 
     cfg = load_config(store)
@@ -74,7 +74,7 @@ def evaluate_run(run: str | Path, rollouts: int = 100, fresh: bool = False,
          per-step values of each of 'series_features', rounded to 1e-3), ...}.
     """
     from jetx.trainer.loop.lock import run_lock
-    from jetx.trainer.loop.online import load_config
+    from jetx.trainer.loop.config import load_config
     from jetx.trainer.loop.orr_reference import ReferenceData, dynamics_sha256, fly_rollout
 
     if not 1 <= rollouts <= MAX_ROLLOUTS:

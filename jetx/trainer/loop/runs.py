@@ -60,7 +60,7 @@ def summarise(run_dir: Path) -> RunSummary:
     """The state of one run (never raises for a bad store: it becomes an 'error' row)."""
     from jetx.trainer.loop.evaluate import stored_evaluation
     from jetx.trainer.loop.lock import run_lock
-    from jetx.trainer.loop.online import load_config
+    from jetx.trainer.loop.config import load_config
 
     try:
         with RunStore.open(run_dir, readonly=True) as store:

@@ -24,7 +24,7 @@ Schema (version 1; `meta` holds `schema = jetx.run` and `schema_version`)::
                 time_spent_s REAL, confidence REAL,   -- human labelling extras (NULL for oracles)
                 UNIQUE (a, b, annotator))
     updates(id INTEGER PRIMARY KEY,                   -- update number 1, 2, ...
-            episode INTEGER, model_kind TEXT,         -- a model of loop.online.MODELS
+            episode INTEGER, model_kind TEXT,         -- a model of loop.config.MODELS
             model_json TEXT, model_blob BLOB,         -- tree JSON, or NN weights (torch.save bytes)
             n_leaves INTEGER, loss_01 REAL, loss_nll REAL, fit_s REAL, info TEXT, created REAL)
     metrics(episode INTEGER PRIMARY KEY, data TEXT)   -- JSON object of that episode's metrics

@@ -22,9 +22,8 @@ import pytest
 
 from jetx.cli import main
 from jetx.errors import JetxError
-from jetx.trainer.loop.online import (
-    TrainConfig, _prefs_after, episode_streams, n_new_prefs, prefs_target, resume, train,
-)
+from jetx.trainer.loop.config import TrainConfig
+from jetx.trainer.loop.online import _prefs_after, episode_streams, n_new_prefs, prefs_target, resume, train
 from jetx.trainer.loop.runs import content_digest, list_runs
 from jetx.trainer.loop.store import RunStore
 

@@ -170,7 +170,8 @@ def test_disagreement_and_structure_fall_back_to_coverage_without_strict_answers
 def test_loop_with_query_random_asks_exactly_the_papers_pairs(cache_dir, tmp_path):
     """`--query random` is today's loop: the same rs.pairs draw, so the same run bit for bit (the other
     streams are untouched); here the stored pairs are recomputed from the episode streams alone."""
-    from jetx.trainer.loop.online import TrainConfig, episode_streams, n_new_prefs, train
+    from jetx.trainer.loop.config import TrainConfig
+    from jetx.trainer.loop.online import episode_streams, n_new_prefs, train
     from jetx.trainer.loop.store import RunStore
 
     cfg = TrainConfig(**{**CHEAP, "task": "chase", "model": "tree", "episodes": 6, "prefs": 12, "seed": 3})
@@ -188,7 +189,8 @@ def test_loop_with_query_random_asks_exactly_the_papers_pairs(cache_dir, tmp_pat
 
 
 def test_loop_with_an_active_query_keeps_the_loops_contract(cache_dir, tmp_path):
-    from jetx.trainer.loop.online import TrainConfig, _prefs_after, resume, train
+    from jetx.trainer.loop.config import TrainConfig
+    from jetx.trainer.loop.online import _prefs_after, resume, train
     from jetx.trainer.loop.runs import content_digest
     from jetx.trainer.loop.store import RunStore
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from jetx.errors import JetxError
-from jetx.viz.geometry import (
+from jetx.viz.scene.geometry import (
     JetTrack,
     axes_from_euler_deg,
     body_matrix,
@@ -21,13 +21,13 @@ from jetx.viz.geometry import (
     quat_to_matrix,
     slerp,
 )
-from jetx.viz.glb import line_segments_glb, read_line_segments_glb, srgb_to_linear
-from jetx.viz.mesh import jet_mesh, parse_obj
+from jetx.viz.scene.glb import line_segments_glb, read_line_segments_glb, srgb_to_linear
+from jetx.viz.scene.mesh import jet_mesh, parse_obj
 from jetx.viz.colors import leaf_color, leaf_colors, return_colors
-from jetx.viz.paths import PathCache, grid_segments, extent, simplify, simplified_segments, return_ranges
-from jetx.viz.run_data import load_run_view
-from jetx.viz.sample_run import make_sample_run
-from jetx.viz.step_text import TrajText
+from jetx.viz.scene.paths import PathCache, grid_segments, extent, simplify, simplified_segments, return_ranges
+from jetx.viz.scene.run_view import load_run_view
+from jetx.viz.scene.sample_run import make_sample_run
+from jetx.viz.scene.step_text import TrajText
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -25,7 +25,7 @@ from jetx.trainer.reward.tree import LeafProvenance, RewardTree
 from jetx.trainer.flight.state import STATE_DIM
 from jetx.trainer.loop.store import RunStore
 from jetx.trainer.flight.trajectory import Trajectory
-from jetx.viz.geometry import axes_from_euler_deg
+from jetx.viz.scene.geometry import axes_from_euler_deg
 
 G = 9.81
 SUBSTEPS = 20  # integration steps per 1 s decision step
@@ -238,7 +238,7 @@ def make_sample_run(run_dir: str | Path, task: str = "chase", n_trajectories: in
     tree = _with_leaf_values(shape, X, R, owner, g, {"synthetic": True})
     first = RewardTree.single_leaf(FEATURE_NAMES, float(trajs[0].oracle_rewards.mean()))
     config = {"task": task, "model": "tree", "seed": seed, "synthetic": True,
-              "note": "jetx.viz.sample_run: synthetic geometry, not flown by the simulator"}
+              "note": "jetx.viz.scene.sample_run: synthetic geometry, not flown by the simulator"}
     store = RunStore.create(run_dir, config)
     try:
         for i, t in enumerate(trajs):

@@ -1,6 +1,6 @@
 """What the diagrams and reports read: a reward tree from a tree JSON, or a whole run from its store.
 
-`load_tree` accepts either source (for `jetx tree`); `load_run` reads everything a report needs from
+`load_tree` accepts either source (for `jetx tree`); `load_report_data` reads everything a report needs from
 one run folder (read only) into plain arrays, so the plot functions never touch SQLite and can be fed
 hand-made data from a notebook as well.
 """
@@ -71,7 +71,7 @@ def _run_name(path: Path) -> str:
 
 @dataclass
 class RunData:
-    """One run as the plots read it (see `load_run`).
+    """One run as the plots read it (see `load_report_data`).
 
     Attributes:
         path: the run folder.
@@ -174,7 +174,7 @@ def _sum_by(owner: np.ndarray, values: np.ndarray, ids: np.ndarray) -> np.ndarra
     return out
 
 
-def load_run(run: str | Path, update: int | None = None, require_updates: bool = True) -> RunData:
+def load_report_data(run: str | Path, update: int | None = None, require_updates: bool = True) -> RunData:
     """Read one run folder (read only) for plotting.
 
     Args:

@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 
 from jetx.errors import JetxError
-from jetx.viz.paths import to_scene
-from jetx.viz.run_data import load_run_view
-from jetx.viz.sample_run import make_sample_run
-from jetx.viz.viewer import Viewer, check_port_free, is_loopback
+from jetx.viz.scene.paths import to_scene
+from jetx.viz.scene.run_view import load_run_view
+from jetx.viz.scene.sample_run import make_sample_run
+from jetx.viz.scene.viewer import Viewer, check_port_free, is_loopback
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",

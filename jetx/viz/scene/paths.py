@@ -15,9 +15,9 @@ from typing import Sequence
 
 import numpy as np
 
-from jetx.viz.geometry import JetTrack
+from jetx.viz.scene.geometry import JetTrack
 from jetx.viz.colors import leaf_colors, return_colors
-from jetx.viz.run_data import RunView, TrajView
+from jetx.viz.scene.run_view import RunView, TrajView
 
 SCENE_UNIT_M = 1000.0
 # Hermite sub-samples per 1 s step, before simplification. Every segment costs frame time in software

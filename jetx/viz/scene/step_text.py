@@ -14,7 +14,7 @@ import numpy as np
 
 from jetx.explain.source import source_from_arrays
 from jetx.explain.story import INDENT, Story, story
-from jetx.viz.run_data import RunView, TrajView
+from jetx.viz.scene.run_view import RunView, TrajView
 
 
 @dataclass(frozen=True)

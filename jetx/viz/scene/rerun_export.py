@@ -27,11 +27,11 @@ from typing import Sequence
 import numpy as np
 
 from jetx.errors import JetxError
-from jetx.viz.mesh import jet_mesh
+from jetx.viz.scene.mesh import jet_mesh
 from jetx.viz.colors import leaf_color, leaf_colors
-from jetx.viz.paths import RUNWAY_LENGTH_M, RUNWAY_THRESHOLD_Y_M, RUNWAY_WIDTH_M
-from jetx.viz.run_data import RunView, TrajView
-from jetx.viz.step_text import TrajText
+from jetx.viz.scene.paths import RUNWAY_LENGTH_M, RUNWAY_THRESHOLD_Y_M, RUNWAY_WIDTH_M
+from jetx.viz.scene.run_view import RunView, TrajView
+from jetx.viz.scene.step_text import TrajText
 
 RATE_HZ = 10.0  # pose samples per second (Rerun shows the latest sample; it does not interpolate)
 JET_SCALE = 10.0

@@ -11,11 +11,11 @@ import pytest
 
 from jetx.cli import main
 from jetx.errors import JetxError
-from jetx.viz.acmi import Reference, enu_to_geodetic, geodetic_to_enu, read_acmi, write_acmi
-from jetx.viz.geometry import axes_from_euler_deg
-from jetx.viz.replay import replay
-from jetx.viz.run_data import load_run_view
-from jetx.viz.sample_run import make_sample_run
+from jetx.viz.scene.acmi import Reference, enu_to_geodetic, geodetic_to_enu, read_acmi, write_acmi
+from jetx.viz.scene.geometry import axes_from_euler_deg
+from jetx.viz.scene.replay import replay
+from jetx.viz.scene.run_view import load_run_view
+from jetx.viz.scene.sample_run import make_sample_run
 
 
 @pytest.fixture(scope="module")

@@ -55,7 +55,7 @@ def line_segments_glb(points: np.ndarray, colors: np.ndarray) -> bytes:
         raise ValueError("line_segments_glb needs at least one segment and one colour per end point")
     pos_bytes, col_bytes = pos.tobytes(), col.tobytes()
     gltf = {
-        "asset": {"version": "2.0", "generator": "jetx.viz.glb"},
+        "asset": {"version": "2.0", "generator": "jetx.viz.scene.glb"},
         "scene": 0,
         "scenes": [{"nodes": [0]}],
         "nodes": [{"mesh": 0}],

@@ -38,9 +38,9 @@ import numpy as np
 
 from jetx import __version__
 from jetx.errors import JetxError
-from jetx.viz.geometry import euler_deg, quat_to_matrix
-from jetx.viz.run_data import RunView, TrajView
-from jetx.viz.step_text import TrajText
+from jetx.viz.scene.geometry import euler_deg, quat_to_matrix
+from jetx.viz.scene.run_view import RunView, TrajView
+from jetx.viz.scene.step_text import TrajText
 
 # WGS84
 _A = 6378137.0
@@ -141,7 +141,7 @@ def acmi_text(run: RunView, trajs: Sequence[TrajView], ref: Reference = Referenc
                 props = [f"{oid},T={T}"]
                 if i == 0:
                     who = "EJ" if jet == "ej" else "RJ"
-                    props += [f"Name=F-16C", "Type=Air+FixedWing", f"Pilot={who} {traj.id}",
+                    props += ["Name=F-16C", "Type=Air+FixedWing", f"Pilot={who} {traj.id}",
                               f"CallSign={who} {traj.id}", f"Color={'Blue' if jet == 'ej' else 'Red'}",
                               f"Coalition={'Allies' if jet == 'ej' else 'Enemies'}"]
                 vel = np.linalg.norm(track.vel[min(int(math.floor(t + 1e-9)), traj.length)])

@@ -5,7 +5,7 @@ from __future__ import annotations
 import threading
 import time
 
-from jetx.viz.playback import MAX_FRAME_DT_S, playback_frames
+from jetx.viz.scene.playback import MAX_FRAME_DT_S, playback_frames
 
 
 def test_a_frame_delayed_by_a_held_lock_advances_at_most_the_cap():

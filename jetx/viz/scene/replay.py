@@ -1,7 +1,7 @@
 """`jetx replay`: write chosen trajectories as a Rerun recording (.rrd) or a Tacview file (.acmi).
 
-The output format follows the file name: `.rrd` -> `jetx.viz.rerun_export`, `.acmi` (or `.txt.acmi`)
--> `jetx.viz.acmi`; `--spawn` opens a Rerun viewer instead of (or as well as) writing an .rrd.
+The output format follows the file name: `.rrd` -> `jetx.viz.scene.rerun_export`, `.acmi` (or `.txt.acmi`)
+-> `jetx.viz.scene.acmi`; `--spawn` opens a Rerun viewer instead of (or as well as) writing an .rrd.
 """
 
 from __future__ import annotations
@@ -11,11 +11,11 @@ from pathlib import Path
 from typing import Sequence
 
 from jetx.errors import JetxError
-from jetx.viz.acmi import RATE_HZ as ACMI_RATE_HZ
-from jetx.viz.acmi import Reference, write_acmi
-from jetx.viz.rerun_export import RATE_HZ as RRD_RATE_HZ
-from jetx.viz.rerun_export import write_rrd
-from jetx.viz.run_data import load_run_view
+from jetx.viz.scene.acmi import RATE_HZ as ACMI_RATE_HZ
+from jetx.viz.scene.acmi import Reference, write_acmi
+from jetx.viz.scene.rerun_export import RATE_HZ as RRD_RATE_HZ
+from jetx.viz.scene.rerun_export import write_rrd
+from jetx.viz.scene.run_view import load_run_view
 
 MAX_RATE_HZ = 1000.0  # pose samples per second; a 25 s flight is then 25 000 poses per jet
 

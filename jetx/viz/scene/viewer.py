@@ -1,6 +1,6 @@
 """`jetx view`: a viser web viewer of a run's flights, coloured by reward-tree leaf or by return.
 
-Layout of the page: the 3D scene (1 scene unit = 1 km, z up; see `jetx.viz.paths`) shows every shown
+Layout of the page: the 3D scene (1 scene unit = 1 km, z up; see `jetx.viz.scene.paths`) shows every shown
 trajectory's EJ path (thin, coloured) and RJ path (grey), a ground grid of 1 km squares with a scale bar
 and north arrow, and for Land the runway. The chosen trajectory is drawn thick, with both jets' meshes
 posed at the playback time. The side panel holds, top to bottom: the run summary, display options and
@@ -36,11 +36,11 @@ import numpy as np
 
 from jetx.errors import JetxError
 from jetx.viz.colors import leaf_reward_text
-from jetx.viz.glb import line_segments_glb, srgb_to_linear
-from jetx.viz.mesh import JET_LENGTH_M, jet_mesh
+from jetx.viz.scene.glb import line_segments_glb, srgb_to_linear
+from jetx.viz.scene.mesh import JET_LENGTH_M, jet_mesh
 from jetx.viz.colors import hex_color, leaf_color, return_colors
-from jetx.viz.playback import move_camera, playback_frames
-from jetx.viz.paths import (
+from jetx.viz.scene.playback import move_camera, playback_frames
+from jetx.viz.scene.paths import (
     COLOR_MODES,
     RUNWAY_LENGTH_M,
     RUNWAY_THRESHOLD_Y_M,
@@ -59,8 +59,8 @@ from jetx.viz.paths import (
     to_scene,
     top_camera,
 )
-from jetx.viz.run_data import RunView, TrajView, load_run_view
-from jetx.viz.step_text import TrajText, fmt_reward
+from jetx.viz.scene.run_view import RunView, TrajView, load_run_view
+from jetx.viz.scene.step_text import TrajText, fmt_reward
 from jetx.web.backend import PrivateViser, log_callback_error
 from jetx.web.proxy import GuardedProxy
 
@@ -152,7 +152,7 @@ class Viewer:
     """A running viewer of one run. Create it, read `url`, call `stop()` (or use `serve`).
 
     Args:
-        run: the loaded run (`jetx.viz.run_data.load_run_view`).
+        run: the loaded run (`jetx.viz.scene.run_view.load_run_view`).
         host, port: where to listen (port 0: any free port; `port` then tells which).
         traj: trajectory to select first (default: the best by oracle return).
         leaf: initial leaf filter (only trajectories visiting it are shown).

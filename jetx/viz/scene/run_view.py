@@ -22,7 +22,7 @@ from jetx.errors import JetxError
 from jetx.explain.render import id_ranges
 from jetx.trainer.reward.tree import RewardTree
 from jetx.trainer.loop.store import RunStore
-from jetx.viz.geometry import JetTrack
+from jetx.viz.scene.geometry import JetTrack
 
 
 @dataclass(eq=False)  # identity: the arrays make field-wise equality meaningless

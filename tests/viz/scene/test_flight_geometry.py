@@ -29,7 +29,7 @@ from jetx.viz.scene.run_view import load_run_view
 from jetx.viz.scene.sample_run import make_sample_run
 from jetx.viz.scene.step_text import TrajText
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 
 @pytest.fixture(scope="module")

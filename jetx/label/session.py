@@ -53,7 +53,7 @@ from jetx.trainer.loop.query import check_strategy
 from jetx.trainer.loop.store import RunStore, store_path
 from jetx.trainer.flight.trajectory import Trajectory
 from jetx.viz.scene.mesh import JET_LENGTH_M, jet_mesh
-from jetx.viz.scene.playback import move_camera, playback_frames
+from jetx.viz.scene.playback import SLIDER_HZ, advance, move_camera, playback_frames
 from jetx.viz.scene.paths import (
     RJ_SAMPLES_PER_STEP,
     SCENE_UNIT_M,
@@ -66,7 +66,7 @@ from jetx.viz.scene.paths import (
     top_camera,
 )
 from jetx.viz.scene.run_view import TrajView
-from jetx.viz.scene.viewer import DEFAULT_FPS, SLIDER_HZ, SPEEDS, add_ground, check_port_free, is_loopback
+from jetx.viz.scene.viewer import DEFAULT_FPS, SPEEDS, add_ground, check_port_free, is_loopback
 
 DEFAULT_PORT = 8090
 A_RGB = (30, 90, 200)
@@ -757,16 +757,10 @@ class LabelApp:
             shown = self._shown
             if not self._playing or shown is None:
                 continue
-            t = self._t + dt * self._speed
-            if t >= shown.t_max:
-                if self._loop_cb.value:
-                    t = 0.0
-                else:
-                    t = shown.t_max
-                    self._playing = False
-                    self._play_btn.label = "Play  [P]"
+            t, self._playing = advance(self._t, dt, self._speed, shown.t_max, self._loop_cb.value)
+            if not self._playing:
+                self._play_btn.label = "Play  [P]"
             self._set_time(t)
-            # The slider and the strip follow at a few Hz: every GUI update re-renders the side panel.
             if now - last_gui >= 1.0 / SLIDER_HZ or not self._playing:
                 last_gui = now
                 self._push_slider(t)

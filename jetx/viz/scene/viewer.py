@@ -39,7 +39,7 @@ from jetx.viz.colors import leaf_reward_text
 from jetx.viz.scene.glb import line_segments_glb, srgb_to_linear
 from jetx.viz.scene.mesh import JET_LENGTH_M, jet_mesh
 from jetx.viz.colors import hex_color, leaf_color, return_colors
-from jetx.viz.scene.playback import move_camera, playback_frames
+from jetx.viz.scene.playback import SLIDER_HZ, advance, move_camera, playback_frames
 from jetx.viz.scene.paths import (
     COLOR_MODES,
     RUNWAY_LENGTH_M,
@@ -65,7 +65,6 @@ from jetx.web.backend import PrivateViser, log_callback_error
 from jetx.web.proxy import GuardedProxy
 
 DEFAULT_FPS = 30.0  # playback updates per second sent to the browser (viser renders on demand)
-SLIDER_HZ = 4.0  # time-slider updates per second during playback
 SPEEDS = ("0.25x", "0.5x", "1x", "2x", "4x")
 CAMERA_MODES = ("Chase", "Top", "Free")
 EJ_RGB = (30, 90, 200)
@@ -593,18 +592,11 @@ class Viewer:
             traj = self._selected
             if not self._playing or traj is None:
                 continue
-            t = self._t + dt * self._speed
-            if t >= traj.length:
-                if self._loop_cb.value:
-                    t = 0.0
-                else:
-                    t = float(traj.length)
-                    self._playing = False
-                    self._play_btn.label = "Play"
+            t, self._playing = advance(self._t, dt, self._speed, traj.length, self._loop_cb.value)
+            if not self._playing:
+                self._play_btn.label = "Play"
             self._set_time(t)
             self.frames_sent += 1
-            # The slider follows at a few Hz only: every GUI update re-renders the side panel in the
-            # browser, which would cost more than the 3D frame itself.
             if now - last_slider >= 1.0 / SLIDER_HZ or not self._playing:
                 last_slider = now
                 self._push_slider(t)

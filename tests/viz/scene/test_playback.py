@@ -5,7 +5,7 @@ from __future__ import annotations
 import threading
 import time
 
-from jetx.viz.scene.playback import MAX_FRAME_DT_S, playback_frames
+from jetx.viz.scene.playback import MAX_FRAME_DT_S, advance, playback_frames
 
 
 def test_a_frame_delayed_by_a_held_lock_advances_at_most_the_cap():
@@ -41,3 +41,10 @@ def test_the_clock_is_read_after_the_lock_is_taken():
             stop.set()
     for (t0, _), (t1, dt1) in zip(stamps, stamps[1:]):
         assert abs((t1 - t0) - dt1) < 1e-9
+
+
+def test_playback_time_wraps_when_looping_and_stops_at_the_end_otherwise():
+    assert advance(3.0, 0.5, 2.0, 10.0, loop=False) == (4.0, True)  # 0.5 s of wall time at 2x
+    assert advance(9.5, 0.5, 2.0, 10.0, loop=False) == (10.0, False)
+    assert advance(9.5, 0.5, 2.0, 10.0, loop=True) == (0.0, True)
+    assert advance(9.0, 0.25, 4.0, 10.0, loop=False) == (10.0, False)  # reaching t_max exactly ends it

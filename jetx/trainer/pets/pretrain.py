@@ -351,7 +351,7 @@ def pretrain(
         (trained model, the metadata written with it).
     """
     from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     from jetx.trainer.pets.dynamics import default_weights_path
     from jetx.trainer.flight.task_names import check_task

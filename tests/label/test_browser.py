@@ -108,8 +108,38 @@ def shown_pair(page) -> tuple[int, int]:
     return int(m.group(1)), int(m.group(2))
 
 
+class Socket:
+    """One websocket the page opened, and how many frames the server has sent on it."""
+
+    def __init__(self, ws) -> None:
+        self.frames = 0
+        ws.on("framereceived", self._count)
+
+    def _count(self, _payload) -> None:
+        self.frames += 1
+
+
+SOCKETS: dict[int, list[Socket]] = {}  # id(page) -> its websockets, oldest first
+
+
+def wait_for_new_connection(page, before: int, timeout: float) -> None:
+    """Wait until a websocket the page opened after its first `before` ones has heard from the server.
+
+    After a server restart the page still shows the old GUI until it has reconnected; an answer clicked
+    before that goes nowhere. Playwright delivers events only inside its own calls, hence the
+    page.wait_for_timeout polling.
+    """
+    deadline = time.time() + timeout
+    while not any(s.frames > 0 for s in SOCKETS[id(page)][before:]):
+        if time.time() > deadline:
+            raise AssertionError("timed out waiting for the page to reconnect")
+        page.wait_for_timeout(100)
+
+
 def open_page(browser, url: str):
     page = browser.new_page(viewport={"width": 1280, "height": 860})
+    sockets = SOCKETS.setdefault(id(page), [])
+    page.on("websocket", lambda ws: sockets.append(Socket(ws)))
     page.goto(url)
     page.get_by_text("A better").first.wait_for(timeout=LOAD_S * 1000)
     return page
@@ -138,8 +168,10 @@ def test_ten_answers_survive_a_reload_and_a_killed_server(browser, run):
                 page.reload()
                 page.get_by_text("A better").first.wait_for(timeout=LOAD_S * 1000)
             if i == 7:
+                before = len(SOCKETS[id(page)])
                 server.kill()  # no clean-up at all: the store must already hold everything
                 server = Server(run, ["alice", "bob", "carol"], port)  # the open tab reconnects by itself
+                wait_for_new_connection(page, before, LOAD_S)
             wait_until(lambda: answered(page) == i, LOAD_S, f"the page to show {i} answers")
             time.sleep(1.1)  # answers within 1 s of a new pair are taken for double presses
             a, b = shown_pair(page)

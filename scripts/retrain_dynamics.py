@@ -8,6 +8,7 @@ committed, about 1 MB each); the transitions cache is rebuilt deterministically 
 When a task is done, copy its file to jetx/assets/dynamics_<task>.pt (``--install``).
 
     python scripts/retrain_dynamics.py --minutes 100            # train what is left, in order
+    python scripts/retrain_dynamics.py --tasks chase --minutes 100   # a second call beside it, on another core
     python scripts/retrain_dynamics.py --status                 # steps done per task
     python scripts/retrain_dynamics.py --install                # copy finished ensembles to jetx/assets
 
@@ -18,6 +19,8 @@ normalisation carry over); docs/pets.md records the chunks of the shipped files.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import fcntl
 import json
 import shutil
 import subprocess
@@ -37,6 +40,25 @@ def steps_done(path: Path) -> int:
 
     meta = torch.load(path, map_location="cpu", weights_only=True).get("meta", {})
     return int(meta.get("total_steps", meta.get("best_step", 0)))
+
+
+@contextlib.contextmanager
+def task_lock(folder: Path, task: str):
+    """Yield True while this process holds `task`'s training lock, False when another call holds it.
+
+    Two calls may run at once (one per core, on different tasks); without the lock the second one, going
+    through the tasks in order, would start a task the first is training and overwrite its checkpoint.
+    """
+    with open(folder / f".dynamics_{task}.lock", "w") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            yield False
+            return
+        try:
+            yield True
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
 
 
 def main() -> None:
@@ -69,14 +91,22 @@ def main() -> None:
         if minutes < 2.0:
             break
         out = folder / f"dynamics_{t}.pt"
-        cmd = [sys.executable, "-m", "jetx.cli", "pretrain", "--task", t, "--activation", args.activation,
-               "--steps", str(left), "--patience", "0", "--threads", "1", "--max-minutes", f"{minutes:.1f}",
-               "--data", str(Path(args.cache) / f"data_{t}.npz"), "--out", str(out)]
-        if out.exists():
-            cmd += ["--init", str(out)]
-        print(" ".join(cmd), flush=True)
-        subprocess.run(cmd, cwd=ROOT, check=True)
-        status[t] = steps_done(out)
+        with task_lock(folder, t) as mine:
+            if not mine:
+                print(f"{t}: being trained by another call; skipped", flush=True)
+                continue
+            status[t] = steps_done(out)  # read again under the lock: the other call may have finished it
+            left = args.steps - status[t]
+            if left <= 0:
+                continue
+            cmd = [sys.executable, "-m", "jetx.cli", "pretrain", "--task", t, "--activation", args.activation,
+                   "--steps", str(left), "--patience", "0", "--threads", "1", "--max-minutes", f"{minutes:.1f}",
+                   "--data", str(Path(args.cache) / f"data_{t}.npz"), "--out", str(out)]
+            if out.exists():
+                cmd += ["--init", str(out)]
+            print(" ".join(cmd), flush=True)
+            subprocess.run(cmd, cwd=ROOT, check=True)
+            status[t] = steps_done(out)
     print(json.dumps({"steps_done": status, "target": args.steps}))
 
 

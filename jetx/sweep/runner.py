@@ -17,7 +17,7 @@ Phases:
 1. **prepare**: one job per distinct reference-data setting (normally one per task) makes or finds the
    task's reference data and calibrates beta for each target error rate on its evaluation dataset;
 2. **runs**: one job per unfinished run: `train` (or `resume` for a killed run) then `evaluate_run`,
-   longest runs first. A run is finished when its store says so and holds the sweep's evaluation.
+   longest runs first, equally long ones seed by seed. A run is finished when its store says so and holds the sweep's evaluation.
 
 Re-running the same command skips finished runs and resumes the others from their last committed
 episode (the loop's resume is exact, so a killed-and-resumed run ends with the same numbers as an
@@ -725,6 +725,7 @@ def _sweep(spec: SweepSpec, plans: list[RunPlan], out: Path, runs_dir: Path, cac
     run_env = {"JETX_CACHE_DIR": str(cache.resolve()), **THREAD_ENV}
     jobs, units_total, units_done = [], 0, 0
     entries = {e["name"]: e for e in manifest["runs"]}
+    seed_rank = {seed: k for k, seed in enumerate(sorted({p.seed for p in plans}))}
     for plan in plans:
         probe = plan.config(beta=1.0)
         beta = None
@@ -748,11 +749,13 @@ def _sweep(spec: SweepSpec, plans: list[RunPlan], out: Path, runs_dir: Path, cac
                 "beta": cfg.beta, "spec_file": manifest["spec_file"]}
         jobs.append({**_job_common("run", plan.name, run_dir, run_env), "run_dir": str(run_dir),
                      "config": cfg.to_dict(), "eval_rollouts": spec.eval_rollouts, "sweep_meta": meta,
-                     "units": units, "episodes": cfg.episodes, "done_before": done})
+                     "units": units, "episodes": cfg.episodes, "done_before": done,
+                     "seed_rank": seed_rank[plan.seed]})
     write_json(out / MANIFEST, manifest)
     write_json(results_dir / MANIFEST, manifest)  # the study's base point and plan, beside its results
-    # longest first: the last runs to start are short, so the workers finish together
-    jobs.sort(key=lambda j: -(j["episodes"] - j["done_before"]))
+    # longest first, so the last runs to start are short and the workers finish together; among equally
+    # long runs, seed by seed, so a study stopped part-way leaves every cell with about as many repeats
+    jobs.sort(key=lambda j: (-(j["episodes"] - j["done_before"]), j["seed_rank"]))
 
     view = SweepView(spec.name, len(plans), len(summary.skipped), units_total, units_done, summary.backend,
                      pool.slots, quiet)

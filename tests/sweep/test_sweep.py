@@ -501,6 +501,9 @@ def test_tiny_sweep_killed_resumed_and_identical_on_another_backend(tiny):
     fresh = root / ("ray" if backend else "fresh")
     other = run_sweep(spec, fresh, workers=2, ray=backend, quiet=True)
     assert other.failed == {} and sorted(other.executed) == sorted(names) and other.resumed == []
+    # equally long runs start seed by seed, so a study stopped part-way has every cell's first repeats
+    started_seeds = [int(n.rsplit("-s", 1)[1]) for n in other.executed]
+    assert started_seeds == sorted(started_seeds) and len(set(started_seeds)) == 2
     for n in names:
         assert _fingerprint(out / "runs" / n) == _fingerprint(fresh / "runs" / n), n
     results = [json.loads((out / "runs" / n / "sweep_result.json").read_text()) for n in summary.executed]

@@ -185,6 +185,28 @@ def write_result(folder: str | Path, record: RunRecord) -> Path:
     return path
 
 
+def finished_result(folder: str | Path, name: str, config: dict[str, Any], eval_rollouts: int,
+                    commit: str) -> RunRecord | None:
+    """The results file of run `name` in `folder` if it records that very run finished, else None.
+
+    "That very run": a complete result of status 'finished' with an evaluation of `eval_rollouts`
+    rollouts, made by `commit` with exactly `config`. A sweep then need not run it again even where its run
+    folder is gone (a study continued on another machine from committed results files). An unclean
+    `commit` ('unknown', '+dirty') never matches: such code cannot be known to be the same.
+    """
+    if commit == "unknown" or commit.endswith("+dirty"):
+        return None
+    path = result_path(folder, name)
+    try:
+        record = RunRecord.from_dict(json.loads(path.read_text(encoding="utf-8")), str(path))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, JetxError, TypeError):
+        return None
+    if (record.commit != commit or record.status != "finished" or record.eval_rollouts != eval_rollouts
+            or record.orr is None or record.config != config):
+        return None
+    return record
+
+
 def is_results_folder(folder: str | Path) -> bool:
     """Whether `folder` holds results files (and no run folders)."""
     folder = Path(folder)

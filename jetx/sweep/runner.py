@@ -21,7 +21,8 @@ Phases:
 
 Re-running the same command skips finished runs and resumes the others from their last committed
 episode (the loop's resume is exact, so a killed-and-resumed run ends with the same numbers as an
-uninterrupted one). Backends: a local pool of processes (default; one forked process per job, at most
+uninterrupted one); a run whose folder is missing but whose results file records it finished by this
+very commit with these settings is skipped too (`jetx.sweep.results.finished_result`). Backends: a local pool of processes (default; one forked process per job, at most
 ``workers`` at once, each pinned to one thread) or Ray (``--ray local|auto|ADDRESS``; one Ray task with
 ``num_cpus=1`` per job). Both call `jetx.sweep.worker.execute_job`.
 """
@@ -70,6 +71,8 @@ class SweepSummary:
     workers: int
     total: int
     skipped: list[str] = field(default_factory=list)   # finished before this process started
+    from_results: list[str] = field(default_factory=list)  # of those, known from a results file alone
+    results_dir: Path | None = None  # where the results files are
     executed: list[str] = field(default_factory=list)  # run (started or resumed) by this process
     resumed: list[str] = field(default_factory=list)   # of those, continued from a killed run
     failed: dict[str, str] = field(default_factory=dict)
@@ -668,7 +671,8 @@ def _locked_sweep(spec: SweepSpec, spec_path: str | Path, plans: list[RunPlan], 
         manifest["created"] = old.get("created", manifest["created"])
     write_json(out / MANIFEST, manifest)
 
-    summary = SweepSummary(out, spec.name, pool.name if not ray else f"ray ({ray})", pool.slots, len(plans))
+    summary = SweepSummary(out, spec.name, pool.name if not ray else f"ray ({ray})", pool.slots, len(plans),
+                           results_dir=results_dir)
     _sweep(spec, plans, out, runs_dir, cache, pool, manifest, summary, quiet,
            {"JETX_CACHE_DIR": str(user_cache_dir()), **THREAD_ENV}, results_dir)
     summary.wall_s = time.time() - t_start
@@ -685,8 +689,10 @@ def _record_result(run_dir: Path, results_dir: Path, eval_rollouts: int) -> None
 def _sweep(spec: SweepSpec, plans: list[RunPlan], out: Path, runs_dir: Path, cache: Path, pool: Any,
            manifest: dict[str, Any], summary: SweepSummary, quiet: bool, prepare_env: dict[str, str],
            results_dir: Path) -> None:
-    from jetx.sweep.results import result_path
+    from jetx.sweep.results import finished_result, result_path
+    from jetx.versions import source_commit
 
+    commit = source_commit()
     console = None
     if not quiet:
         from rich.console import Console
@@ -744,6 +750,12 @@ def _sweep(spec: SweepSpec, plans: list[RunPlan], out: Path, runs_dir: Path, cac
             if not result_path(results_dir, plan.name).is_file():  # finished before results files
                 _record_result(run_dir, results_dir, spec.eval_rollouts)
             continue
+        if state == "new" and finished_result(results_dir, plan.name, cfg.to_dict(), spec.eval_rollouts,
+                                              commit) is not None:
+            summary.skipped.append(plan.name)
+            summary.from_results.append(plan.name)
+            units_done += units
+            continue
         units_done += done
         meta = {"sweep": spec.name, "run": plan.name, "point": plan.point, "error_rate": plan.error_rate,
                 "beta": cfg.beta, "spec_file": manifest["spec_file"]}
@@ -760,8 +772,10 @@ def _sweep(spec: SweepSpec, plans: list[RunPlan], out: Path, runs_dir: Path, cac
     view = SweepView(spec.name, len(plans), len(summary.skipped), units_total, units_done, summary.backend,
                      pool.slots, quiet)
     if jobs and console is not None and summary.skipped:
-        console.print(f"{len(summary.skipped)} of {len(plans)} runs already finished; running the other "
-                      f"{len(jobs)}")
+        known = (f" ({len(summary.from_results)} known from results files of commit {commit[:12]} alone)"
+                 if summary.from_results else "")
+        console.print(f"{len(summary.skipped)} of {len(plans)} runs already finished{known}; running the "
+                      f"other {len(jobs)}")
 
     def started(job: dict[str, Any]) -> None:
         summary.executed.append(job["name"])
@@ -788,14 +802,17 @@ def format_summary(summary: SweepSummary) -> str:
     """The closing line(s) of `jetx sweep`."""
     n_new = len(summary.executed) - len(summary.failed)
     lines = [f"sweep {summary.name}: {summary.finished}/{summary.total} runs finished "
-             f"({len(summary.skipped)} already, {n_new} now, {len(summary.resumed)} of them resumed), "
+             f"({len(summary.skipped)} already"
+             + (f", {len(summary.from_results)} of them known from results files alone" if summary.from_results else "")
+             + f", {n_new} now, {len(summary.resumed)} of them resumed), "
              f"{len(summary.failed)} failed; {summary.wall_s:.0f} s with {summary.workers} {summary.backend} workers"]
     for name, err in list(summary.failed.items())[:5]:
         lines.append(f"  failed {name}: {err}")
     if summary.failed:
         lines.append(f"  re-run the same command to retry the failed runs; logs: {summary.out}/runs/NAME/{LOG_FILE}")
     else:
-        lines.append(f"next: jetx sweep-report {summary.out}")
+        # runs known from results files alone have no run folder: only the results folder has them all
+        lines.append(f"next: jetx sweep-report {summary.results_dir if summary.from_results else summary.out}")
     return "\n".join(lines)
 
 

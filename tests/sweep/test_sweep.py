@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -25,7 +26,8 @@ from jetx.cli import main
 from jetx.sweep import aggregate as agg
 from jetx.sweep.report import sweep_report
 from jetx.sweep.results import RunRecord, read_results, read_run, write_result
-from jetx.sweep.runner import MANIFEST, MANIFEST_FORMAT, MANIFEST_VERSION, SweepView, run_sweep, run_state
+from jetx.sweep.runner import (MANIFEST, MANIFEST_FORMAT, MANIFEST_VERSION, SweepView, format_summary, run_sweep,
+                               run_state)
 from jetx.sweep.spec import load_spec, parse_spec
 from jetx.sweep.worker import calibrate_error_rate, eval_returns
 from jetx.trainer.loop.config import TrainConfig
@@ -457,7 +459,7 @@ def _fingerprint(run_dir: Path) -> dict:
     return {**content_digest(run_dir), "eval": (ev["orr"], ev["returns_model"]), "config": config}
 
 
-def test_tiny_sweep_killed_resumed_and_identical_on_another_backend(tiny):
+def test_tiny_sweep_killed_resumed_and_identical_on_another_backend(tiny, monkeypatch):
     root, spec = tiny
     names = [p.name for p in load_spec(spec).plans()]
     assert len(names) == 8
@@ -531,6 +533,22 @@ def test_tiny_sweep_killed_resumed_and_identical_on_another_backend(tiny):
     assert "Figure 5: trajectories" in html and "traj-chase" in html
     lines = Path(result["paths"]["table1_csv"]).read_text().splitlines()
     assert len(lines) == 5 and all(math.isfinite(float(r.split(",")[4])) for r in lines[1:])
+
+    # 6. continued elsewhere (run folders gone, results files kept): a run whose results file records it
+    # finished by this commit with these settings is not run again; one of another commit is
+    moved = root / "moved"
+    shutil.copytree(out, moved, ignore=shutil.ignore_patterns("runs"))
+    clean = "1" * 40  # the tests may run on an uncommitted tree, whose commit never matches
+    monkeypatch.setattr("jetx.versions.source_commit", lambda: clean)
+    for n in names:
+        path = moved / "results" / f"{n}.json"
+        data = json.loads(path.read_text())
+        path.write_text(json.dumps({**data, "commit": "0" * 40 if n == names[1] else clean}))
+    elsewhere = run_sweep(spec, moved, workers=2, quiet=True)
+    assert elsewhere.failed == {} and elsewhere.executed == [names[1]]
+    assert sorted(elsewhere.from_results) == sorted(set(names) - {names[1]})
+    closing = format_summary(elsewhere)
+    assert "7 of them known from results files alone" in closing and f"sweep-report {moved / 'results'}" in closing
 
 
 def test_tiny_sweep_with_calibrated_oracle_noise(tiny, capsys):

@@ -200,6 +200,29 @@ class TableRow:
     paper_median: float | None
     paper_min: float | None
     values: list[tuple[int, float]] = field(default_factory=list)  # (seed, ORR) of every complete repeat
+    eval_se: float | None = None  # median over repeats of `eval_noise` (bootstrap SE of one run's ORR)
+
+
+EVAL_SE_RESAMPLES = 1000
+
+
+def eval_noise(run: RunRecord, resamples: int = EVAL_SE_RESAMPLES) -> float | None:
+    """Bootstrap standard error of one run's ORR from its finite number of evaluation rollouts.
+
+    The model's rollout returns are resampled with replacement (`resamples` times, generator seeded 0 so
+    the report is reproducible) and the ORR recomputed against the run's fixed oracle and random medians:
+    the spread a re-evaluation with fresh rollouts would show. The reference medians are left fixed
+    because every run of a task shares them, so their noise does not move one cell against another.
+    None when the run has no per-rollout returns or a zero denominator.
+    """
+    ev = run.evaluation or {}
+    returns = np.asarray(ev.get("returns_model") or [], dtype=np.float64)
+    oracle, random = ev.get("median_return_oracle"), ev.get("median_return_random")
+    if returns.size < 2 or oracle is None or random is None or oracle == random:
+        return None
+    rng = np.random.default_rng(0)
+    medians = np.median(returns[rng.integers(0, returns.size, (resamples, returns.size))], axis=1)
+    return float(np.std((oracle - medians) / (oracle - random)))
 
 
 def table1(data: SweepData) -> list[TableRow]:
@@ -214,7 +237,8 @@ def table1(data: SweepData) -> list[TableRow]:
             paper = PAPER_TABLE1.get((task, model), (None, None))
             rows.append(TableRow(task, model, Stats.of(r.orr for r in done), Stats.of(r.rank_corr for r in done),
                                  len(group), paper[0], paper[1],
-                                 sorted((r.seed, float(r.orr)) for r in done if r.orr is not None)))
+                                 sorted((r.seed, float(r.orr)) for r in done if r.orr is not None),
+                                 Stats.of(eval_noise(r) for r in done).median))
     return rows
 
 
@@ -245,6 +269,7 @@ def table1_markdown(rows: list[TableRow]) -> str:
     line(f"repeats, jetx (paper {PAPER_REPEATS})",
          (f"{r.orr.n}" + (f" of {r.runs}" if r.runs != r.orr.n else "") for r in rows))
     line("median rank corr., jetx", (paper_number(r.rank_corr.median) for r in rows))
+    line("evaluation noise of one run's ORR (bootstrap SE, median)", (paper_number(r.eval_se) for r in rows))
     lines += ["", "ORR of every repeat (seed: ORR), lowest first:", "", "| task, model | repeats |", "|---|---|"]
     for r in rows:
         vals = ", ".join(f"{seed}: {paper_number(v)}" for seed, v in sorted(r.values, key=lambda sv: sv[1]))
@@ -257,11 +282,11 @@ def table1_csv(rows: list[TableRow]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["task", "model", "repeats", "runs", "orr_median", "orr_min", "orr_q1", "orr_q3", "orr_max",
-                "paper_orr_median", "paper_orr_min", "rank_corr_median", "orr_by_seed"])
+                "paper_orr_median", "paper_orr_min", "rank_corr_median", "orr_by_seed", "orr_eval_se_median"])
     for r in rows:
         w.writerow([r.task, r.model, r.orr.n, r.runs, *(_num(v) for v in (r.orr.median, r.orr.minimum, r.orr.q1,
                     r.orr.q3, r.orr.maximum, r.paper_median, r.paper_min, r.rank_corr.median)),
-                    " ".join(f"{seed}:{v!r}" for seed, v in r.values)])
+                    " ".join(f"{seed}:{v!r}" for seed, v in r.values), _num(r.eval_se)])
     return buf.getvalue()
 
 

@@ -109,13 +109,16 @@ def _table1_html(data: SweepData) -> str:
             ["min ORR, paper", *[paper_number(r.paper_min) for r in rows]],
             [f"repeats, jetx (paper {PAPER_REPEATS})", *[str(r.orr.n) for r in rows]],
             ["median rank corr., jetx", *[paper_number(r.rank_corr.median) for r in rows]],
+            ["evaluation noise of one run's ORR (bootstrap SE)", *[paper_number(r.eval_se) for r in rows]],
             ["every repeat (lowest first)",
              *[" ".join(paper_number(v) for v in sorted(v for _, v in r.values)) for r in rows]]]
     cap = ("Oracle regret ratio of each run's final reward model: (median oracle-agent return - median "
            "model-agent return) / (oracle - random), over <code>jetx eval</code> rollouts; lower is better, "
            "below 0 beats planning on the true reward. Median, interquartile range and minimum over repeats "
-           "(seeds), and every repeat's value.")
-    return f'<p class="caption">{cap}</p>' + _table(head, body, ["", "paper", "", "", "paper", "", "", ""])
+           "(seeds), and every repeat's value. Evaluation noise: the median over repeats of one run's bootstrap "
+           "standard error of its ORR from its evaluation rollouts, the part of a cell's spread that more "
+           "rollouts would remove.")
+    return f'<p class="caption">{cap}</p>' + _table(head, body, ["", "paper", "", "", "paper", "", "", "", ""])
 
 
 def _base_runs(data: SweepData, task: str) -> list[RunRecord]:

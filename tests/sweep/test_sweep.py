@@ -272,6 +272,25 @@ def test_table1_medians_and_minima_by_hand(tmp_path):
     assert counts == {"complete": 8, "not_evaluated": 1, "unfinished": 1, "failed": 0}
 
 
+def test_evaluation_noise_is_the_bootstrap_se_of_one_runs_orr():
+    def run(returns: list[float] | None, oracle: float = -10.0, random: float = -110.0) -> RunRecord:
+        ev = None if returns is None else {"returns_model": returns, "median_return_oracle": oracle,
+                                           "median_return_random": random}
+        return RunRecord("r", "r", "land", "tree", 0, {}, "finished", 1, 1, orr=0.1, evaluation=ev)
+
+    rng = np.random.default_rng(5)
+    returns = (-20.0 + 8.0 * rng.standard_normal(100)).tolist()
+    se = agg.eval_noise(run(returns))
+    assert se == agg.eval_noise(run(returns)) and 0.0 < se < 0.1  # reproducible; ~8 / 100 * 1.25 / sqrt(100)
+    # returns twice as far from the oracle median: every resampled ORR doubles, so does the SE
+    assert agg.eval_noise(run([-10.0 + 2.0 * (x + 10.0) for x in returns])) == pytest.approx(2.0 * se)
+    assert agg.eval_noise(run([-30.0] * 100)) == pytest.approx(0.0, abs=1e-12)
+    assert agg.eval_noise(run(None)) is None and agg.eval_noise(run(returns, oracle=-5.0, random=-5.0)) is None
+    row = agg.TableRow("land", "tree", agg.Stats.of([0.1]), agg.Stats.of([0.5]), 1, None, None, [(0, 0.1)], se)
+    assert f"| evaluation noise of one run's ORR (bootstrap SE, median) | {agg.paper_number(se)} |" \
+        in agg.table1_markdown([row])
+
+
 def _manifest(folder: Path, base: dict, vary: dict) -> None:
     (folder / MANIFEST).write_text(json.dumps({
         "format": MANIFEST_FORMAT, "version": MANIFEST_VERSION, "name": "sens", "spec_file": "s.toml",

@@ -17,7 +17,7 @@ Phases:
 1. **prepare**: one job per distinct reference-data setting (normally one per task) makes or finds the
    task's reference data and calibrates beta for each target error rate on its evaluation dataset;
 2. **runs**: one job per unfinished run: `train` (or `resume` for a killed run) then `evaluate_run`,
-   longest runs first, equally long ones seed by seed. A run is finished when its store says so and holds the sweep's evaluation.
+   part-done runs first, then longest first, equally long ones seed by seed. A run is finished when its store says so and holds the sweep's evaluation.
 
 Re-running the same command skips finished runs and resumes the others from their last committed
 episode (the loop's resume is exact, so a killed-and-resumed run ends with the same numbers as an
@@ -765,9 +765,11 @@ def _sweep(spec: SweepSpec, plans: list[RunPlan], out: Path, runs_dir: Path, cac
                      "seed_rank": seed_rank[plan.seed]})
     write_json(out / MANIFEST, manifest)
     write_json(results_dir / MANIFEST, manifest)  # the study's base point and plan, beside its results
-    # longest first, so the last runs to start are short and the workers finish together; among equally
-    # long runs, seed by seed, so a study stopped part-way leaves every cell with about as many repeats
-    jobs.sort(key=lambda j: (-(j["episodes"] - j["done_before"]), j["seed_rank"]))
+    # runs left part-done by a stopped sweep first (their work is sunk and they are the nearest to a
+    # result); then longest first, so the last runs to start are short and the workers finish together;
+    # among equally long runs, seed by seed, so a study stopped part-way leaves every cell with about as
+    # many repeats
+    jobs.sort(key=lambda j: (j["done_before"] == 0, -(j["episodes"] - j["done_before"]), j["seed_rank"]))
 
     view = SweepView(spec.name, len(plans), len(summary.skipped), units_total, units_done, summary.backend,
                      pool.slots, quiet)

@@ -504,9 +504,11 @@ def test_tiny_sweep_killed_resumed_and_identical_on_another_backend(tiny, monkey
     # the workers died with the sweep (no orphan keeps training)
     assert not any(run_lock(out / "runs" / n).held() for n in names)
 
-    # 2. the same command again finishes only the missing runs
+    # 2. the same command again finishes only the missing runs, those left part-done first
+    part_done = sorted(n for n in names if states[n] == "partial" and run_state(out / "runs" / n, 1)[1] > 0)
     summary = run_sweep(spec, out, workers=2, quiet=True)
     assert summary.failed == {}
+    assert sorted(summary.executed[:len(part_done)]) == part_done
     assert sorted(summary.skipped) == finished_before
     assert sorted(summary.executed) == sorted(set(names) - set(finished_before))
     assert all(run_state(out / "runs" / n, 1)[0] == "finished" for n in names)

@@ -92,6 +92,12 @@ def commit_results(folder: Path, changed: list[str]) -> None:
     print(f"warning: could not commit {rel}: {out.stderr.strip()}", file=sys.stderr, flush=True)
 
 
+def _default_sigint() -> None:
+    """In the sweep's process: Ctrl-C raises KeyboardInterrupt again. A study started in the background
+    (`nohup ... &` from a script) inherits SIGINT ignored, and the sweep would never hear the stop."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--spec", required=True, help="sweep spec, relative to the repository root")
@@ -120,7 +126,8 @@ def main() -> int:
     env = {**os.environ, "PYTHONPATH": str(wt)}  # the worktree's jetx, not this checkout's
     proc = subprocess.Popen([sys.executable, "-m", "jetx.cli", "sweep", args.spec, "--out", str(out),
                              "--results", args.results, "--workers", str(args.workers)],
-                            cwd=wt, env=env, stdout=log, stderr=subprocess.STDOUT)
+                            cwd=wt, env=env, stdout=log, stderr=subprocess.STDOUT,
+                            preexec_fn=_default_sigint)
     stop = False
 
     def on_signal(signum: int, frame: object) -> None:

@@ -90,7 +90,7 @@ def test_one_at_a_time_expansion_shares_the_base_point(tmp_path):
     assert all(p.config().torch_threads == 1 for p in plans)
 
 
-@pytest.mark.parametrize("name, runs", [("table1", 120), ("sensitivity", 480), ("tiny", 8), ("land-mini", 18),
+@pytest.mark.parametrize("name, runs", [("table1", 90), ("table1-jetx", 30), ("sensitivity", 480), ("tiny", 8), ("land-mini", 18),
                                        ("query", 60), ("query-mini", 12)])
 def test_shipped_specs_expand_to_the_papers_studies(name, runs, capsys):
     path = Path(__file__).resolve().parents[2] / "sweeps" / f"{name}.toml"
@@ -102,7 +102,7 @@ def test_shipped_specs_expand_to_the_papers_studies(name, runs, capsys):
         noisy = [p for p in plans if p.needs_calibration]
         assert sorted({p.error_rate for p in noisy}) == [0.1, 0.2, 0.3, 0.4, 0.45] and len(noisy) == 5 * 30
         assert sorted({p.config().gamma for p in plans}) == [0.8, 0.9, 0.95, 0.98, 1.0]
-    if name == "table1":
+    if name.startswith("table1"):  # the paper's 90 runs and jetx's column: the same settings
         assert all(p.config().beta == 0 and (p.config().episodes, p.config().prefs) == (200, 1000) for p in plans)
         assert spec.seeds == tuple(range(10)) and spec.eval_rollouts == 100
     code, out, _ = _cli(["sweep", str(path), "--dry-run"], capsys)

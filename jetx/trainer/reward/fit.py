@@ -54,11 +54,12 @@ already rules them out are skipped (exact branch-and-bound). The kernels are num
 (`jetx.trainer.reward.kernels`, which explains the choice over torch).
 
 **jetx's recipe** (`JETX_RECIPE`): the tree is a model of the preferences themselves. Leaf rewards are
-constants or linear in up to three features of the leaf, all fitted jointly by ridge Bradley-Terry on
-the predicted returns; growth adds, greedily, the split or slope that most lowers that loss
-(`criteria.bradley_terry`); the number of moves is chosen by 5-fold cross-validation over the
-preferences (held-out 0-1 loss; too few preferences fall back to a BIC test, with a warning); at most
-30 leaves. Rewards are then scaled so the training returns have the paper's spread (std = mean length).
+constants or linear in up to five features of the leaf, all fitted jointly by ridge Bradley-Terry on
+the predicted returns; growth (`criteria.bradley_terry`) adds the slope or split that most lowers
+that loss, in one of two orders: greedy, or linear first (a split only once no leaf can take a slope
+that lowers the loss). The order and the number of moves are chosen by 5-fold cross-validation over
+the preferences (held-out 0-1 loss; too few preferences fall back to a BIC test on the linear-first
+path, with a warning); at most 30 leaves. Rewards are then scaled so the training returns have the paper's spread (std = mean length).
 Return estimates g are still computed (ridge Bradley-Terry) for provenance and explanations only.
 
 Disconnected preference graphs fit with a warning (returns of different components are not comparable).
@@ -66,8 +67,10 @@ Disconnected preference graphs fit with a warning (returns of different componen
 
 from __future__ import annotations
 
+import os
 import time
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Sequence
 
 import numpy as np
@@ -709,7 +712,13 @@ JETX_RECIPE = {
     "lam": 1e-3,        # regulariser of the score statistic
     "min_steps": 5,     # fewest training timesteps in a leaf
     "patience": 4,      # a fold stops growing after this many moves without a better held-out loss
-    "max_slopes": 3,    # linear terms per leaf (reward = a + b1 x1 + b2 x2 + b3 x3, one line)
+    "max_slopes": 5,    # linear terms per leaf (reward = a + b1 x1 + ... + b5 x5, one line)
+    # Growth orders cross-validated against each other (same folds); the lower held-out loss wins, ties
+    # to the first. "linear_first": a split only once no leaf can take a slope that lowers the loss;
+    # "greedy": the split or slope that most lowers it. Additive rewards (Land) generalise better linear
+    # first (a split always fits the training pairs better than a slope, and displaces slopes that
+    # would generalise); rewards with a threshold or an optimum (Chase's ideal distance) want the splits.
+    "orders": ("linear_first", "greedy"),
 }
 CV_MIN_STRICT_PER_FOLD = 4  # fewer strict preferences per fold than this: too small to cross-validate
 RIDGE_RETURNS = 1e-3        # ridge of the jetx recipe's return estimates (provenance only)
@@ -725,8 +734,9 @@ def _standardised(X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _bt_path(data: _Data, ia: np.ndarray, ib: np.ndarray, p: np.ndarray, max_leaves: int, n_moves: int,
-             on_move: Any = None) -> tuple[TreeGrower, BradleyTerryGrowth, list[dict[str, Any]]]:
-    """Grow by `BradleyTerryGrowth` on the preferences (ia, ib, p) for at most `n_moves` moves.
+             order: str, on_move: Any = None) -> tuple[TreeGrower, BradleyTerryGrowth, list[dict[str, Any]]]:
+    """Grow by `BradleyTerryGrowth` on the preferences (ia, ib, p) for at most `n_moves` moves, in growth
+    `order` ("linear_first" or "greedy", see `JETX_RECIPE`).
 
     `on_move(t, crit)` is called after move t (and with t = 0 before any) and may return False to stop.
     """
@@ -740,8 +750,8 @@ def _bt_path(data: _Data, ia: np.ndarray, ib: np.ndarray, p: np.ndarray, max_lea
     if on_move is not None and on_move(0, crit) is False:
         return grower, crit, moves
     for t in range(1, n_moves + 1):
-        split = crit.best_split(grower)
         slope = crit.best_slope(grower)
+        split = None if (slope is not None and order == "linear_first") else crit.best_split(grower)
         if split is None and slope is None:
             break
         if slope is None or (split is not None and split[0] >= slope[0]):
@@ -759,15 +769,15 @@ def _bt_path(data: _Data, ia: np.ndarray, ib: np.ndarray, p: np.ndarray, max_lea
     return grower, crit, moves
 
 
-def _cross_validate(data: _Data, max_leaves: int, folds: int, rng: np.random.Generator) -> dict[str, Any]:
-    """The number of moves with the lowest mean held-out 0-1 loss over `folds` folds of the preferences.
+def _cross_validate(data: _Data, max_leaves: int, fold: np.ndarray, order: str) -> dict[str, Any]:
+    """The number of moves of growth `order` with the lowest mean held-out 0-1 loss over the folds of the
+    preferences (`fold[i]` is preference i's fold).
 
     Each fold grows on the other folds' preferences (all trajectories stay in the partition, so every
     held-out preference has predicted returns) and records its held-out 0-1 loss after every move; a fold
     stops `patience` moves after its best, and its last loss carries on. Ties go to fewer moves.
     """
-    k = len(data.p)
-    fold = rng.permutation(k) % folds
+    folds = int(fold.max()) + 1
     max_moves = 2 * max_leaves - 1
     curves = np.full((folds, max_moves + 1), np.nan)
     for j in range(folds):
@@ -782,7 +792,7 @@ def _cross_validate(data: _Data, max_leaves: int, folds: int, rng: np.random.Gen
                 best[0], best[1] = loss, t
             return t - best[1] < JETX_RECIPE["patience"]
 
-        _bt_path(data, data.ia[train], data.ib[train], data.p[train], max_leaves, max_moves, record)
+        _bt_path(data, data.ia[train], data.ib[train], data.p[train], max_leaves, max_moves, order, record)
         last = curves[j, 0]
         for t in range(max_moves + 1):  # carry the last loss on
             if np.isnan(curves[j, t]):
@@ -790,7 +800,7 @@ def _cross_validate(data: _Data, max_leaves: int, folds: int, rng: np.random.Gen
             last = curves[j, t]
     mean = curves.mean(axis=0)
     n_moves = int(np.argmin(mean))
-    return {"folds": folds, "moves": n_moves, "mean_heldout_loss_01": mean.tolist(),
+    return {"folds": folds, "order": order, "moves": n_moves, "mean_heldout_loss_01": mean.tolist(),
             "heldout_loss_01": float(mean[n_moves])}
 
 
@@ -811,19 +821,28 @@ def _fit_jetx(data: _Data, names: list[str], max_leaves: int, folds: int, rng: n
     n_strict = int(strict.sum())
     t0 = time.perf_counter()
     if n_strict >= CV_MIN_STRICT_PER_FOLD * folds:
-        cv = _cross_validate(data, max_leaves, folds, rng)
-        n_moves = cv["moves"]
+        fold = rng.permutation(len(data.p)) % folds  # the same folds for every growth order
+        orders = JETX_RECIPE["orders"]
+        # One thread per order: the paths share nothing but read-only data, and their kernels release
+        # the GIL, so two cores halve most of the wall time (the result does not depend on the threads).
+        with ThreadPoolExecutor(max_workers=min(len(orders), os.cpu_count() or 1)) as pool:
+            by_order = list(pool.map(lambda order: _cross_validate(data, max_leaves, fold, order), orders))
+        cv = min(by_order, key=lambda c: c["heldout_loss_01"])  # first of equals
+        cv = dict(cv, by_order={c["order"]: {"moves": c["moves"], "heldout_loss_01": c["heldout_loss_01"]}
+                                for c in by_order})
+        order, n_moves = cv["order"], cv["moves"]
         t_cv = time.perf_counter() - t0
-        grower, crit, moves = _bt_path(data, data.ia, data.ib, data.p, max_leaves, n_moves)
+        grower, crit, moves = _bt_path(data, data.ia, data.ib, data.p, max_leaves, n_moves, order)
     else:
-        grower, crit, moves = _bt_path(data, data.ia, data.ib, data.p, max_leaves, 2 * max_leaves - 1)
+        order = JETX_RECIPE["orders"][0]  # the smaller commitment: slopes before thresholds
+        grower, crit, moves = _bt_path(data, data.ia, data.ib, data.p, max_leaves, 2 * max_leaves - 1, order)
         n_moves = _bic_moves(moves, len(data.p))
-        cv = {"folds": folds, "moves": n_moves, "fallback": "bic"}
+        cv = {"folds": folds, "order": order, "moves": n_moves, "fallback": "bic"}
         warn(f"too few strict preferences ({n_strict}) to cross-validate the tree size over {folds} folds "
              f"(at least {CV_MIN_STRICT_PER_FOLD * folds}): moves kept while their loss decrease passes the "
              "BIC test")
         t_cv = time.perf_counter() - t0
-        grower, crit, moves = _bt_path(data, data.ia, data.ib, data.p, max_leaves, n_moves)
+        grower, crit, moves = _bt_path(data, data.ia, data.ib, data.p, max_leaves, n_moves, order)
     t_grow = time.perf_counter() - t0 - t_cv
 
     # -- the tree: per-node rewards on the scale of the paper's (returns with std = mean length) -------

@@ -102,7 +102,7 @@ def midpoint(lo: float, hi: float) -> float:
     return t
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def partition_segment(
     Xt: np.ndarray, order: np.ndarray, start: int, end: int, feature: int, threshold: float
 ) -> int:

@@ -398,9 +398,10 @@ def fit_summary(tree: Any) -> str:
     tm = fi["timings"]
     if fi.get("recipe") == "jetx":
         cv = fi["cv"]
-        size = (f"{cv['moves']} moves chosen by {cv['folds']}-fold cross-validation"
-                if "fallback" not in cv else f"{cv['moves']} moves kept by the BIC test (too few preferences "
-                "to cross-validate)")
+        order = str(cv.get("order", "greedy")).replace("_", "-")
+        size = (f"{cv['moves']} moves, {order} growth, chosen by {cv['folds']}-fold cross-validation"
+                if "fallback" not in cv else f"{cv['moves']} moves of {order} growth kept by the BIC test (too "
+                "few preferences to cross-validate)")
         lines = [
             f"reward tree (jetx recipe): {tree.n_leaves} leaves, {fi['n_linear']} of them linear ({size})",
             f"0-1 loss {fi['loss_01']:.4f} on {fi['n_strict']} strict preferences ({fi['n_ties']} ties)"

@@ -152,6 +152,44 @@ def test_jetx_recipe_beats_the_paper_recipe_on_a_smooth_reward() -> None:
     assert back == jetx and np.array_equal(back.predict(Xt), jetx.predict(Xt))
 
 
+def _order_problem(kind: str, seed: int = 0) -> tuple:
+    """100 random-walk trajectories, 500 preferences; the hidden per-step reward is additive in four
+    features ('additive') or a penalty outside the band |x0 - 5| <= 2 ('band': a threshold, no slope)."""
+    rng = np.random.default_rng(seed)
+    lengths = rng.integers(12, 21, 100)
+    traj = np.repeat(np.arange(100), lengths)
+    X = np.concatenate([rng.uniform(0, 10, 6) + np.cumsum(rng.normal(0, 1, (T, 6)), axis=0) for T in lengths])
+    if kind == "additive":
+        r = -X[:, 0] - 0.5 * X[:, 1] - 0.3 * X[:, 2] - 0.2 * X[:, 3]
+    else:
+        r = -(np.abs(X[:, 0] - 5.0) > 2.0).astype(float)
+    ret = np.bincount(traj, weights=r)
+    iu, ju = np.triu_indices(100, 1)
+    pick = rng.choice(len(iu), 500, replace=False)
+    a, b = iu[pick], ju[pick]
+    return X, traj, a, b, (ret[a] > ret[b]).astype(float)
+
+
+@pytest.mark.parametrize("kind, order", [("additive", "linear_first"), ("band", "greedy")])
+def test_jetx_recipe_cross_validates_the_growth_order(kind: str, order: str) -> None:
+    """Slopes first suit an additive reward, splits first a band; the held-out loss tells them apart
+    (measured: additive .014 against .032, band .042 against .244) and the fit is deterministic."""
+    X, traj, a, b, p = _order_problem(kind)
+    tree = fit_reward_tree(X, traj, a, b, p, recipe="jetx", rng=0)
+    cv = tree.fit_info["cv"]
+    assert set(cv["by_order"]) == {"linear_first", "greedy"}
+    other = "greedy" if order == "linear_first" else "linear_first"
+    assert cv["order"] == order and cv["by_order"][order]["heldout_loss_01"] < cv["by_order"][other]["heldout_loss_01"]
+    assert cv["moves"] == cv["by_order"][order]["moves"] == len(tree.fit_info["moves"])
+    if order == "linear_first":  # slopes until none lowers the loss: here one leaf, linear in x0..x3
+        assert tree.n_leaves == 1 and all(m["move"] == "slope" for m in tree.fit_info["moves"])
+    else:
+        assert tree.fit_info["moves"][0]["move"] == "split" and tree.fit_info["moves"][0]["feature"] == "x0"
+    again = fit_reward_tree(X, traj, a, b, p, recipe="jetx", rng=0)
+    without_info = [{k: v for k, v in json.loads(t.to_json()).items() if k != "fit_info"} for t in (tree, again)]
+    assert without_info[0] == without_info[1] and again.fit_info["cv"] == cv  # fit_info differs in timings
+
+
 def test_jetx_recipe_settings_and_small_graphs() -> None:
     X, traj, a, b, p, _ = _smooth_problem(3, 12, 8)
     with pytest.raises(JetxError, match=r"folds must be an integer from 2 to the number of preferences \(8\)"):

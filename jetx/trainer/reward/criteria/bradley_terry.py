@@ -195,12 +195,12 @@ class BradleyTerryGrowth:
 # -------------------------------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _softplus(x: float) -> float:
     return max(x, 0.0) + np.log1p(np.exp(-abs(x)))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def mean_ce_logits(d: np.ndarray, p: np.ndarray) -> float:
     """Mean cross-entropy of sigmoid(d) against p."""
     total = 0.0
@@ -209,7 +209,7 @@ def mean_ce_logits(d: np.ndarray, p: np.ndarray) -> float:
     return total / max(d.shape[0], 1)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def newton_bt(D: np.ndarray, p: np.ndarray, theta0: np.ndarray, ridge: float, tol: float, max_iter: int) -> np.ndarray:
     """argmin_theta mean CE(sigmoid(D theta), p) + ridge |theta|^2 by Newton's method with step halving."""
     k, m = D.shape
@@ -237,26 +237,34 @@ def newton_bt(D: np.ndarray, p: np.ndarray, theta0: np.ndarray, ridge: float, to
     return theta
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def exact_gain(d0: np.ndarray, dv: np.ndarray, p: np.ndarray, ridge: float, iters: int) -> float:
-    """Decrease of mean CE + ridge t^2 when one new parameter t with pref design dv is fitted (others fixed)."""
+    """Decrease of mean CE + ridge t^2 when one new parameter t with pref design dv is fitted (others fixed).
+
+    Only the preferences with dv != 0 change, so only they are visited (a leaf's move touches the few
+    preferences of the trajectories that visit it); the mean is still over all of them.
+    """
     k = d0.shape[0]
+    nz = np.flatnonzero(dv)
     t = 0.0
     for _ in range(iters):
         g = 0.0
         hh = 0.0
-        for j in range(k):
+        for j in nz:
             q = 0.5 * (1.0 + np.tanh(0.5 * (d0[j] + t * dv[j])))
             g += (q - p[j]) * dv[j]
             hh += q * (1.0 - q) * dv[j] * dv[j]
         g = g / k + 2.0 * ridge * t
         hh = hh / k + 2.0 * ridge
         t -= g / hh
-    base = mean_ce_logits(d0, p)
-    return base - (mean_ce_logits(d0 + t * dv, p) + ridge * t * t)
+    dec = 0.0
+    for j in nz:
+        a, b = d0[j], d0[j] + t * dv[j]
+        dec += p[j] * (_softplus(-a) - _softplus(-b)) + (1.0 - p[j]) * (_softplus(a) - _softplus(b))
+    return dec / max(k, 1) - ridge * t * t
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def split_scores(
     Xt: np.ndarray,
     order: np.ndarray,
@@ -354,7 +362,7 @@ def split_scores(
     return best, bfeat, bpos
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def slope_score(
     Z: np.ndarray,
     steps: np.ndarray,

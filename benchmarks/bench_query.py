@@ -4,8 +4,9 @@ Per task and seed, the held-out protocol of `benchmarks/heldout.py` gives disjoi
 trajectories of flown flights with their oracle returns. Each strategy of `jetx.trainer.loop.query` then
 asks pairs of training trajectories in rounds, a simulated expert (the deterministic oracle: the higher
 oracle return wins, equal returns at random, or Bradley-Terry noise with ``--error-rate``) answers them,
-and at each budget in ``--budgets`` a reward tree (the paper's recipe: 0-1 splits, alpha 2.5e-3, at most
-100 leaves, fit seed 0) is fitted to every answer so far and scored on the test trajectories: the share of
+and at each budget in ``--budgets`` a reward tree (``--recipe paper``, the default: the paper's recipe,
+0-1 splits, alpha 2.5e-3, at most 100 leaves; ``--recipe jetx``: jetx's, what `jetx fit` and so `jetx
+query`'s users fit; fit seed 0) is fitted to every answer so far and scored on the test trajectories: the share of
 test pairs with unequal oracle returns whose order the tree's predicted returns get right
 (`heldout.pair_accuracy`). Rounds hold 10 % of the answers so far (at least 10, at most 50 pairs, and
 never past the next budget), so active strategies see the answers to earlier rounds; ``structure`` is
@@ -52,12 +53,12 @@ BUDGETS = (50, 100, 150, 200, 250, 300, 400, 600, 800, 1000)
 
 
 def _fit(X: np.ndarray, traj: np.ndarray, a: np.ndarray, b: np.ndarray, p: np.ndarray, names: list[str],
-         sign: str) -> Any:
+         sign: str, recipe: str = "paper") -> Any:
     from jetx.trainer.reward.fit import TreeFitWarning, fit_reward_tree
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", TreeFitWarning)
-        return fit_reward_tree(X, traj, a, b, p, feature_names=names, rng=0, return_sign=sign)
+        return fit_reward_tree(X, traj, a, b, p, feature_names=names, rng=0, return_sign=sign, recipe=recipe)
 
 
 def synthetic_split(seed: int, n_train: int = 200, n_test: int = 100) -> dict[str, Any]:
@@ -87,7 +88,7 @@ def answer(ga: np.ndarray, gb: np.ndarray, rng: np.random.Generator, beta: float
 
 
 def curve(split: dict[str, Any], strategy: str, budgets: tuple[int, ...], seed: int, sign: str, beta: float,
-          accuracy: Callable[[np.ndarray, np.ndarray], float]) -> dict[str, Any]:
+          accuracy: Callable[[np.ndarray, np.ndarray], float], recipe: str = "paper") -> dict[str, Any]:
     """Held-out accuracy at each budget for one strategy and seed, and the time its selections took."""
     from jetx.trainer.loop.query import FitSettings, QueryData, select_pairs
 
@@ -106,7 +107,7 @@ def curve(split: dict[str, Any], strategy: str, budgets: tuple[int, ...], seed: 
     for target in budgets:
         while len(a) < target:
             n = min(target - len(a), max(10, min(50, math.ceil(0.1 * len(a)))))
-            data = QueryData(X, traj, a, b, p, names, FitSettings(return_sign=sign), tree=tree)
+            data = QueryData(X, traj, a, b, p, names, FitSettings(return_sign=sign, recipe=recipe), tree=tree)
             t0 = time.process_time()
             picks = select_pairs(strategy, data, n, rng)
             select_s += time.process_time() - t0
@@ -114,10 +115,10 @@ def curve(split: dict[str, Any], strategy: str, budgets: tuple[int, ...], seed: 
             qb = np.array([q.b for q in picks], dtype=np.int64)
             qp = answer(np.array([ret_of[i] for i in qa]), np.array([ret_of[i] for i in qb]), oracle_rng, beta)
             a, b, p = np.concatenate([a, qa]), np.concatenate([b, qb]), np.concatenate([p, qp])
-            tree = _fit(X, traj, a, b, p, names, sign) if strategy == "structure" or len(a) == target else None
+            tree = _fit(X, traj, a, b, p, names, sign, recipe) if strategy == "structure" or len(a) == target else None
             fits += tree is not None
         if tree is None:
-            tree = _fit(X, traj, a, b, p, names, sign)
+            tree = _fit(X, traj, a, b, p, names, sign, recipe)
         test_ids, test_ret = tree.returns(split["X_test"], split["traj_test"])
         assert np.array_equal(test_ids, split["ids_test"])
         acc[target] = accuracy(split["returns_test"], test_ret)
@@ -153,7 +154,8 @@ def study(args: argparse.Namespace) -> dict[str, Any]:
                 beta = float(split["beta_for"](args.error_rate))
             for s in strategies:
                 t0 = time.perf_counter()
-                c = curve(split, s, budgets if s == "random" else active_budgets, seed, sign, beta, pair_accuracy)
+                c = curve(split, s, budgets if s == "random" else active_budgets, seed, sign, beta, pair_accuracy,
+                          args.recipe)
                 c["wall_s"] = time.perf_counter() - t0
                 res[s]["per_seed"].append(c)
                 print(f"{task} seed {seed} {s:12s} " + " ".join(f"{k}:{v:.3f}" for k, v in c["accuracy"].items())
@@ -242,6 +244,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-active", type=int, default=None,
                         help="largest budget of the active strategies (default: all of --budgets; random always)")
     parser.add_argument("--error-rate", type=float, default=0.0, help="oracle mistake rate (0: deterministic)")
+    parser.add_argument("--recipe", choices=("paper", "jetx"), default="paper",
+                        help="recipe of the fitted trees (the scored ones and those the strategies see)")
     parser.add_argument("--speed-only", action="store_true", help="only time `jetx query` at the paper's scale")
     parser.add_argument("--no-speed", action="store_true", help="skip the `jetx query` timing")
     parser.add_argument("--repeats", type=int, default=3, help="timing repeats per strategy")
@@ -258,7 +262,7 @@ def main(argv: list[str] | None = None) -> int:
     if not args.speed_only:
         result["study"] = study(args)
         result["settings"] = {"data": args.data, "seeds": args.seeds, "budgets": args.budgets,
-                              "max_active": args.max_active, "error_rate": args.error_rate}
+                              "max_active": args.max_active, "error_rate": args.error_rate, "recipe": args.recipe}
     if not args.no_speed:
         result["speed"] = speed(args.repeats)
     result["load_avg_end"] = [round(x, 2) for x in os.getloadavg()]

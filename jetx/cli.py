@@ -132,11 +132,13 @@ def query_cmd(
     split: str = typer.Option("0-1", "--split", help="Split criterion of the trees a strategy fits: 0-1 or var."),
     sign: str = typer.Option("positive", "--sign", help="Sign of the return estimates of those trees."),
     annotator: Optional[str] = typer.Option(None, "--annotator", help="Learn from this annotator's answers only."),
+    recipe: str = typer.Option("paper", "--recipe", help="Recipe of the trees a strategy fits: paper or jetx "
+                               "(as jetx fit; jetx: better pairs, a slower fit)."),
 ) -> None:
     """Print the next pairs of logged flights to ask an expert about (a,b,why as CSV), skipping answered ones."""
     from jetx.trainer.commands.query import query_command
 
-    query_command(trajectories, preferences, n, strategy, out, seed, features, split, sign, annotator)
+    query_command(trajectories, preferences, n, strategy, out, seed, features, split, sign, annotator, recipe)
 
 
 # --- PETS agent -----------------------------------------------------------------------------------

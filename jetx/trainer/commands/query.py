@@ -39,7 +39,7 @@ class QueryResult:
 
 def query_files(trajectories: str | Path, preferences: str | Path | None = None, n: int = 10,
                 strategy: str = "random", seed: int = 0, features: str | None = None, split: str = "0-1",
-                return_sign: str = "positive", annotator: str | None = None) -> QueryResult:
+                return_sign: str = "positive", annotator: str | None = None, recipe: str = "paper") -> QueryResult:
     """The next `n` pairs of `trajectories` to ask, given the answered `preferences` (None: none yet).
 
     Args:
@@ -51,15 +51,21 @@ def query_files(trajectories: str | Path, preferences: str | Path | None = None,
         features: comma-separated feature columns (default: every numeric column but traj and t).
         split, return_sign: settings of any reward tree the strategy fits (as `jetx fit --split/--sign`).
         annotator: learn only from this annotator's answers (pairs anyone answered are still excluded).
+        recipe: recipe of those trees, 'paper' or 'jetx' (as `jetx fit --recipe`; `split` is the paper's).
 
     Raises:
-        JetxError: n not positive, an unknown strategy, bad files (one line naming the problem).
+        JetxError: n not positive, an unknown strategy or recipe, a split with the jetx recipe, bad files
+            (one line naming the problem).
     """
     if isinstance(n, bool) or int(n) != n or n < 1:
         raise JetxError(f"--n must be a positive integer, got {n}")
     get_strategy(strategy)
     if return_sign not in ("positive", "negative"):
         raise JetxError(f"--sign must be positive or negative, got {return_sign!r}")
+    if recipe not in ("paper", "jetx"):
+        raise JetxError(f"--recipe must be paper or jetx, got {recipe!r}")
+    if recipe == "jetx" and split != "0-1":
+        raise JetxError(f"--split {split} belongs to the paper recipe; jetx's recipe grows on the preferences")
     t0 = time.perf_counter()
     feats = None if features is None else [f.strip() for f in features.split(",") if f.strip()]
     trajs = tabular.load_trajectories(trajectories, feats)
@@ -73,7 +79,7 @@ def query_files(trajectories: str | Path, preferences: str | Path | None = None,
     if annotator is not None:
         keep = np.array([who == annotator for who in prefs.annotator], dtype=bool)
     data = QueryData(trajs.X, trajs.traj, prefs.a[keep], prefs.b[keep], prefs.p[keep], trajs.feature_names,
-                     FitSettings(split=split, return_sign=return_sign))
+                     FitSettings(split=split, return_sign=return_sign, recipe=recipe))
     candidates = candidate_pairs(ids, answered)
     pairs = select_pairs(strategy, data, int(n), np.random.default_rng(seed), candidates=candidates)
     return QueryResult(pairs, strategy, len(ids), len(answered), len(candidates), time.perf_counter() - t0)
@@ -91,9 +97,10 @@ def pairs_csv(pairs: list[Query]) -> str:
 def query_command(trajectories: str | Path, preferences: str | Path | None = None, n: int = 10,
                   strategy: str = "random", out: str | Path | None = None, seed: int = 0,
                   features: str | None = None, split: str = "0-1", return_sign: str = "positive",
-                  annotator: str | None = None) -> None:
+                  annotator: str | None = None, recipe: str = "paper") -> None:
     """`jetx query`: print the next pairs as CSV (and write them to `out`); a summary line on stderr."""
-    res = query_files(trajectories, preferences, n, strategy, seed, features, split, return_sign, annotator)
+    res = query_files(trajectories, preferences, n, strategy, seed, features, split, return_sign, annotator,
+                      recipe)
     text = pairs_csv(res.pairs)
     if out is not None:
         if Path(out).suffix.lower() in (".parquet", ".pq"):

@@ -43,8 +43,8 @@ def read_pairs(text: str) -> list[dict[str, str]]:
     return list(csv.DictReader(io.StringIO(text)))
 
 
-@pytest.mark.parametrize("strategy", STRATEGIES)
-def test_jetx_query_round_trips_with_jetx_fit(tmp_path, capsys, strategy):
+@pytest.mark.parametrize("strategy, recipe", [(s, "paper") for s in STRATEGIES] + [("structure", "jetx")])
+def test_jetx_query_round_trips_with_jetx_fit(tmp_path, capsys, strategy, recipe):
     pr = problem(n_traj=20, n_prefs=0)
     tpath = write_problem(tmp_path, pr)
     ret = np.bincount(pr.traj, weights=pr.true_reward)
@@ -54,7 +54,8 @@ def test_jetx_query_round_trips_with_jetx_fit(tmp_path, capsys, strategy):
     for round_ in range(3):
         out = tmp_path / f"pairs{round_}.csv"
         code, printed, err = cli(["query", "--trajectories", str(tpath), "--preferences", str(ppath), "--n", "8",
-                                  "--strategy", strategy, "--out", str(out), "--sign", "negative"], capsys)
+                                  "--strategy", strategy, "--out", str(out), "--sign", "negative",
+                                  "--recipe", recipe], capsys)
         rows = read_pairs(printed)
         assert code == 0 and read_pairs(out.read_text()) == rows and len(rows) == 8 and all(r["why"] for r in rows)
         assert "8 pairs by" in err
@@ -69,9 +70,23 @@ def test_jetx_query_round_trips_with_jetx_fit(tmp_path, capsys, strategy):
         assert code == 0 and "reward tree" in printed
     assert len({(min(a, b), max(a, b)) for a, b, _ in answered}) == 24
     # no preferences file at all is a first round too, and the same seed gives the same pairs
-    args = ["query", "--trajectories", str(tpath), "--n", "3", "--strategy", strategy, "--seed", "4"]
+    args = ["query", "--trajectories", str(tpath), "--n", "3", "--strategy", strategy, "--seed", "4",
+            "--recipe", recipe]
     first = cli(args, capsys)
     assert cli(args, capsys)[1] == first[1] and len(read_pairs(first[1])) == 3
+    # the recipe reaches the strategy: the pairs are those of its trees
+    from jetx.trainer.commands.query import query_files
+    from jetx.trainer.loop.query import FitSettings, QueryData, candidate_pairs, select_pairs
+    from jetx.trainer.reward.tabular import load_preferences, load_trajectories
+
+    trajs, prefs = load_trajectories(tpath), load_preferences(ppath)
+    data = QueryData(trajs.X, trajs.traj, prefs.a, prefs.b, prefs.p, trajs.feature_names,
+                     FitSettings(return_sign="negative", recipe=recipe))
+    ids = np.unique(trajs.traj)
+    direct = select_pairs(strategy, data, 4, np.random.default_rng(1),
+                          candidates=candidate_pairs(ids, {(min(a, b), max(a, b)) for a, b, _ in answered}))
+    via = query_files(tpath, ppath, 4, strategy, 1, return_sign="negative", recipe=recipe).pairs
+    assert [(q.a, q.b, q.reason) for q in via] == [(q.a, q.b, q.reason) for q in direct]
 
 
 @pytest.mark.parametrize("args, message", [
@@ -79,6 +94,8 @@ def test_jetx_query_round_trips_with_jetx_fit(tmp_path, capsys, strategy):
     (["--n", "0"], "--n must be a positive integer"),
     (["--n", "-3"], "--n must be a positive integer"),
     (["--preferences", "BAD"], "trajectory 99 is not in"),
+    (["--recipe", "cart"], "--recipe must be paper or jetx, got 'cart'"),
+    (["--recipe", "jetx", "--split", "var"], "--split var belongs to the paper recipe"),
 ])
 def test_jetx_query_bad_input_is_one_line_exit_2(tmp_path, capsys, args, message):
     pr = problem(n_traj=10, n_prefs=5)

@@ -9,7 +9,10 @@ from both and from the work going on beside it:
   worktree first, so `jetx sweep` skips the runs they record (same commit, same settings) even when the
   run folders are gone (a new machine);
 * every ``--every`` seconds, new or changed results files are copied back here and committed (only that
-  folder: `git commit -- FOLDER`), so a stop loses only the runs in flight.
+  folder: `git commit -- FOLDER`), so a stop loses only the runs in flight;
+* the spec is this checkout's (``--spec``, copied into the worktree at each start), the code the
+  commit's: a study can be narrowed while it runs (a model taken out of `models`) and continues the
+  same way on a new machine; the runs it keeps are the same runs, with the same settings.
 
     python scripts/run_study.py --spec sweeps/table1.toml --commit 1a2b3c4 --results docs/results/table1
     python scripts/run_study.py ... --workers 1          # leave a core free
@@ -116,6 +119,9 @@ def main() -> int:
     name = Path(args.spec).stem
     wt = Path(args.worktree) if args.worktree else ROOT.parent / f"jetx-study-{name}-{commit[:8]}"
     ensure_worktree(wt.resolve(), commit)
+    spec_there = wt / args.spec
+    spec_there.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(ROOT / args.spec, spec_there)  # outside jetx/: the worktree's code stays the commit's
     here, there = ROOT / args.results, wt / args.results
     copied = sync(here, there) if here.is_dir() else []
     print(f"study {name} at {commit[:12]} in {wt}; {len(copied)} committed results files copied in", flush=True)

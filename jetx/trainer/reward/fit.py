@@ -59,8 +59,9 @@ the predicted returns; growth (`criteria.bradley_terry`) adds the slope or split
 that loss, in one of two orders: greedy, or linear first (a split only once no leaf can take a slope
 that lowers the loss). The order and the number of moves are chosen by 5-fold cross-validation over
 the preferences (held-out 0-1 loss; too few preferences fall back to a BIC test on the linear-first
-path, with a warning); at most 30 leaves. Rewards are then scaled so the training returns have the paper's spread (std = mean length).
-Return estimates g are still computed (ridge Bradley-Terry) for provenance and explanations only.
+path, with a warning); at most 30 leaves. Rewards are then scaled so the training returns have the
+paper's spread (std = mean length). Return estimates g are still computed (ridge Bradley-Terry) for
+provenance and explanations only.
 
 Disconnected preference graphs fit with a warning (returns of different components are not comparable).
 """

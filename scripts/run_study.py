@@ -17,6 +17,11 @@ from both and from the work going on beside it:
     python scripts/run_study.py --spec sweeps/table1.toml --commit 1a2b3c4 --results docs/results/table1
     python scripts/run_study.py ... --workers 1          # leave a core free
     python scripts/run_study.py ... --no-commit          # copy back, but leave committing to you
+    python scripts/run_study.py ... --models tree        # the spec's tree runs first, the rest later
+
+``--models`` only orders the work: the runs it leaves out are still the study's and run at a later
+start without it (the results folder keeps the whole spec's manifest; the narrowed one stays in the
+worktree). Use it to finish the cheap columns another study compares against before the costly ones.
 
 The worktree defaults to ../jetx-study-<spec name>-<commit> beside this checkout, the run folders to
 runs/sweeps/<spec name> inside it (not committed). The sweep's own output goes to
@@ -29,11 +34,13 @@ from __future__ import annotations
 import argparse
 import filecmp
 import os
+import re
 import shutil
 import signal
 import subprocess
 import sys
 import time
+import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -65,11 +72,14 @@ def ensure_worktree(path: Path, commit: str) -> None:
     git("worktree", "add", "--detach", str(path), commit)
 
 
-def sync(src: Path, dst: Path) -> list[str]:
-    """Copy the JSON files of `src` that are new or differ into `dst`; their names."""
+def sync(src: Path, dst: Path, skip: tuple[str, ...] = ()) -> list[str]:
+    """Copy the JSON files of `src` that are new or differ into `dst` (but not those named in `skip`);
+    their names."""
     dst.mkdir(parents=True, exist_ok=True)
     changed = []
     for f in sorted(src.glob("*.json")):
+        if f.name in skip:
+            continue
         g = dst / f.name
         if not g.exists() or not filecmp.cmp(f, g, shallow=False):
             tmp = g.with_suffix(".json.tmp")
@@ -77,6 +87,20 @@ def sync(src: Path, dst: Path) -> list[str]:
             tmp.replace(g)
             changed.append(f.name)
     return changed
+
+
+def narrow_models(spec_file: Path, models: list[str]) -> None:
+    """Rewrite the `models` list of the sweep spec at `spec_file` to `models`, a subset of its own."""
+    text = spec_file.read_text()
+    have = tomllib.loads(text).get("sweep", {}).get("models", [])
+    unknown = [m for m in models if m not in have]
+    if unknown:
+        fail(f"--models: {', '.join(unknown)} not in the spec's models ({', '.join(have)})")
+    line = "models = [" + ", ".join(f'"{m}"' for m in models) + "]"
+    new, n = re.subn(r"^models\s*=\s*\[[^\]]*\]", line, text, count=1, flags=re.MULTILINE)
+    if n != 1 or tomllib.loads(new)["sweep"]["models"] != models:
+        fail(f"--models: could not rewrite the models list of {spec_file}")
+    spec_file.write_text(new)
 
 
 def commit_results(folder: Path, changed: list[str]) -> None:
@@ -110,6 +134,8 @@ def main() -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--every", type=float, default=300.0, help="seconds between copies back")
     ap.add_argument("--no-commit", action="store_true")
+    ap.add_argument("--models", default=None,
+                    help="comma-separated: run only these of the spec's models at this start")
     args = ap.parse_args()
     if not (ROOT / args.spec).is_file():
         fail(f"no sweep spec {args.spec}")
@@ -122,6 +148,10 @@ def main() -> int:
     spec_there = wt / args.spec
     spec_there.parent.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(ROOT / args.spec, spec_there)  # outside jetx/: the worktree's code stays the commit's
+    skip: tuple[str, ...] = ()
+    if args.models:
+        narrow_models(spec_there, [m.strip() for m in args.models.split(",") if m.strip()])
+        skip = ("sweep.json",)  # the narrowed plan's manifest is not the study's
     here, there = ROOT / args.results, wt / args.results
     copied = sync(here, there) if here.is_dir() else []
     print(f"study {name} at {commit[:12]} in {wt}; {len(copied)} committed results files copied in", flush=True)
@@ -149,7 +179,7 @@ def main() -> int:
         while not done and not stop and time.time() < deadline:
             time.sleep(1.0)
             done = proc.poll() is not None
-        changed = sync(there, here) if there.is_dir() else []
+        changed = sync(there, here, skip) if there.is_dir() else []
         if changed:
             print(f"{time.strftime('%H:%M:%S')} {len(changed)} results files back: {', '.join(changed[:6])}"
                   + (" ..." if len(changed) > 6 else ""), flush=True)

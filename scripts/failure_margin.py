@@ -39,6 +39,10 @@ def margin(rewards: np.ndarray, failed: np.ndarray) -> float | None:
     return float((rewards[~failed].mean() - rewards[failed].mean()) / sd)
 
 
+def _fmt(value: float | None) -> str:
+    return "  n/a" if value is None else f"{value:5.2f}"
+
+
 def run_margin(run: Path) -> dict:
     """The failure margins of one run's final model and of the oracle over its online trajectories."""
     with RunStore.open(run) as store:
@@ -67,9 +71,8 @@ def main() -> int:
             print(f"error: {exc}", file=sys.stderr)
             return 2
         rows.append(row)
-        fmt = lambda v: "  n/a" if v is None else f"{v:5.2f}"  # noqa: E731
         print(f"{row['run']:20s} failed {row['failed']:3d} of {row['flights']}  margin (sd): "
-              f"model {fmt(row['margin_model'])}  oracle {fmt(row['margin_oracle'])}")
+              f"model {_fmt(row['margin_model'])}  oracle {_fmt(row['margin_oracle'])}")
     print(json.dumps({"runs": rows}))
     return 0
 

@@ -14,15 +14,22 @@ disjoint training and test sets with the oracle's per-step rewards:
 
 Initial conditions of pool flight k come from seed ``POOL_SEED_BASE + k`` (the evaluation set keeps its
 own), so the pool (370 trajectories) never shares a start with the reference rollouts or the evaluation
-set. Building a pool flies 270 episodes (about 15 minutes per task on 2 shared cores); it is cached as
-``heldout_<task>_v<POOL_VERSION>.npz`` in `jetx.trainer.loop.orr_reference.cache_dir()` and reused.
+set. Building a pool flies 270 episodes (0.5-4 minutes per task on 2 shared cores).
+
+The pools ship in the repository (``benchmarks/data/heldout_<task>.npz``, features stored as float32)
+so that every machine scores the same flights: a PETS flight depends on the last bits of torch's CPU
+arithmetic, which differ between processors, and the planner amplifies them, so pools built on two
+machines differ (the same machine rebuilds its own exactly). Each file records the sha256 of the
+assets it was flown with (the task's reference data and dynamics); loading warns when those assets have
+changed since, and ``--rebuild`` flies the pool again with the current ones.
 
     from benchmarks.heldout import heldout_split
     d = heldout_split("chase", seed=0)             # 200 train, 100 test trajectories
     a, b, p = d["sample_prefs"](1000, np.random.default_rng(0), error_rate=0.2)
     acc = pair_accuracy(d["returns_test"], predicted_test_returns)
 
-    python benchmarks/heldout.py --task chase     # build (or check) the pool of a task
+    python benchmarks/heldout.py --task chase             # check the pool of a task (build it if missing)
+    python benchmarks/heldout.py --task chase --rebuild   # fly it again with the current assets
 """
 
 from __future__ import annotations
@@ -48,11 +55,20 @@ AGENTS = ("evalset", "random", "tree")
 _GOLDEN = 0.6180339887498949
 
 
-def pool_path(task: str) -> Path:
-    """The cache file of a task's pool."""
-    from jetx.trainer.loop.orr_reference import cache_dir
+POOL_DIR = Path(__file__).resolve().parent / "data"
 
-    return cache_dir() / f"heldout_{task}_v{POOL_VERSION}.npz"
+
+def pool_path(task: str) -> Path:
+    """The shipped file of a task's pool."""
+    return POOL_DIR / f"heldout_{task}.npz"
+
+
+def pool_assets(task: str) -> dict[str, str]:
+    """sha256 of the files a task's pool is flown with: its reference data (the evaluation set) and the
+    dynamics weights its PETS flights plan with."""
+    from jetx.trainer.loop.orr_reference import asset_path, dynamics_sha256, file_sha256
+
+    return {"reference": file_sha256(asset_path(task)), "dynamics": dynamics_sha256(task, None) or "missing"}
 
 
 def _oracle_prefs(ids: np.ndarray, returns: np.ndarray, n: int, rng: np.random.Generator) -> tuple:
@@ -130,24 +146,43 @@ def build_pool(task: str, log: Callable[[str], None] = print) -> dict[str, np.nd
             add(fly_episode(task, NoisyPolicy(base, sigma, rng), POOL_SEED_BASE + k), 2, sigma)
         log(f"{task}: tree of {size} trajectories ({tree.n_leaves} leaves) flown {FLIGHTS_PER_TREE} times "
             f"({time.perf_counter() - t0:.0f} s)")
+    assets = pool_assets(task)
     return {"X": np.concatenate(X), "traj": np.concatenate(traj), "reward": np.concatenate(reward),
             "agent": np.concatenate(agent), "noise": np.concatenate(noise),
-            "feature_names": np.array(FEATURE_NAMES), "build_s": np.array(time.perf_counter() - t0)}
+            "feature_names": np.array(FEATURE_NAMES), "build_s": np.array(time.perf_counter() - t0),
+            "version": np.array(POOL_VERSION), "reference_sha256": np.array(assets["reference"]),
+            "dynamics_sha256": np.array(assets["dynamics"])}
 
 
-def load_pool(task: str, build: bool = True, log: Callable[[str], None] = print) -> dict[str, np.ndarray]:
-    """The cached pool of `task`, built (and cached) when missing and `build`."""
+def load_pool(task: str, build: bool = True, rebuild: bool = False,
+              log: Callable[[str], None] = print) -> dict[str, np.ndarray]:
+    """The shipped pool of `task` (features as float64), built and saved when missing and `build`, or
+    when `rebuild` (progress through `log`). Warns on stderr when the assets it was flown with have
+    changed since."""
     path = pool_path(task)
-    if path.is_file():
+    if path.is_file() and not rebuild:
         with np.load(path, allow_pickle=False) as f:
-            return {key: f[key] for key in f.files}
+            pool = {key: f[key] for key in f.files}
+        pool["X"] = pool["X"].astype(np.float64)
+        if int(pool.get("version", -1)) != POOL_VERSION:
+            raise ValueError(f"{path} holds pool version {int(pool.get('version', -1))}, this code expects "
+                             f"{POOL_VERSION}: rebuild it with python benchmarks/heldout.py --task {task} --rebuild")
+        now = pool_assets(task)
+        changed = [k for k in ("reference", "dynamics") if str(pool[f"{k}_sha256"]) != now[k]]
+        if changed:
+            print(f"warning: the {task} held-out pool was flown with other {' and '.join(changed)} assets than "
+                f"today's; its flights are still fixed data, but rebuild it to score today's agents: "
+                f"python benchmarks/heldout.py --task {task} --rebuild", file=sys.stderr)
+        return pool
     if not build:
         raise FileNotFoundError(f"no held-out pool for {task} at {path}; run benchmarks/heldout.py --task {task}")
     pool = build_pool(task, log=log)
+    pool["X"] = pool["X"].astype(np.float32).astype(np.float64)  # what the saved file gives back
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f"{path.stem}.tmp{os.getpid()}.npz")
-    np.savez_compressed(tmp, **pool)
+    np.savez_compressed(tmp, **dict(pool, X=pool["X"].astype(np.float32)))
     os.replace(tmp, path)
+    log(f"{task}: pool saved to {path}")
     return pool
 
 
@@ -226,14 +261,16 @@ def heldout_split(task: str, seed: int, n_train: int = 200, n_test: int = 100) -
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--task", action="append", choices=("follow", "chase", "land"))
+    parser.add_argument("--rebuild", action="store_true", help="fly the pools again with the current assets")
     args = parser.parse_args(argv)
     summary = {}
     for task in args.task or ["follow", "chase", "land"]:
-        pool = load_pool(task, log=lambda s: print(s, flush=True))
+        pool = load_pool(task, rebuild=args.rebuild, log=lambda s: print(s, flush=True))
         ids, inv = np.unique(pool["traj"], return_inverse=True)
         ret = np.bincount(inv, weights=pool["reward"])
         summary[task] = {"trajectories": int(len(ids)), "steps": int(len(pool["traj"])),
-                         "build_s": float(pool["build_s"]),
+                         "build_s": float(pool["build_s"]), "assets_changed": [
+                             k for k, v in pool_assets(task).items() if str(pool[f"{k}_sha256"]) != v],
                          "median_return": {a: float(np.median(ret[pool["agent"] == c])) for c, a in enumerate(AGENTS)}}
     print(json.dumps(summary))
     return 0

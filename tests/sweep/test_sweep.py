@@ -604,12 +604,19 @@ def test_sweep_varies_query_and_the_study_spec_expands_as_planned():
     with pytest.raises(JetxError, match="unknown query strategy"):
         parse_spec({"sweep": {"name": "q", "tasks": ["chase"], "models": ["tree"], "seeds": 1},
                     "vary": {"query": ["best"]}})
-    study = load_spec(Path(__file__).resolve().parents[2] / "sweeps" / "query.toml")
-    plans = study.plans()
-    cells = {(p.task, p.config().query, p.config().prefs) for p in plans}
-    assert {t for t, _, _ in cells} == {"chase", "follow"}
-    for task in ("chase", "follow"):
-        assert (task, "random", 1000) in cells
-        for s in STRATEGIES[1:]:
-            assert {(task, s, 250), (task, s, 1000)} <= cells
-    assert len(study.seeds) >= 5 and all(p.config().episodes == 200 for p in plans)
+    sweeps = Path(__file__).resolve().parents[2] / "sweeps"
+    for study_file, table1_file, model in (("query.toml", "table1.toml", "tree"),
+                                           ("query-jetx.toml", "table1-jetx.toml", "tree-jetx")):
+        study = load_spec(sweeps / study_file)
+        plans = study.plans()
+        cells = {(p.task, p.config().query, p.config().prefs) for p in plans}
+        assert {t for t, _, _ in cells} == {"chase", "follow"} and {p.model for p in plans} == {model}
+        for task in ("chase", "follow"):
+            assert (task, "random", 1000) in cells
+            for s in STRATEGIES[1:]:
+                assert {(task, s, 250), (task, s, 1000)} <= cells
+        assert len(study.seeds) >= 5 and all(p.config().episodes == 200 for p in plans)
+        # the random-1000 cells are Table 1's runs of the same names and settings (their results are reused)
+        table1 = {p.name: p.config() for p in load_spec(sweeps / table1_file).plans()}
+        base = [p for p in plans if p.config().query == "random" and p.config().prefs == 1000]
+        assert len(base) == 10 and all(table1.get(p.name) == p.config() for p in base)

@@ -71,6 +71,11 @@ def pool_assets(task: str) -> dict[str, str]:
     return {"reference": file_sha256(asset_path(task)), "dynamics": dynamics_sha256(task, None) or "missing"}
 
 
+def changed_assets(task: str, pool: dict[str, np.ndarray]) -> list[str]:
+    """The assets ("reference", "dynamics") whose files differ from those `pool` was flown with."""
+    return [k for k, v in pool_assets(task).items() if str(pool[f"{k}_sha256"]) != v]
+
+
 def _oracle_prefs(ids: np.ndarray, returns: np.ndarray, n: int, rng: np.random.Generator) -> tuple:
     """n distinct random pairs of `ids` labelled by the deterministic oracle (ties at random)."""
     a, b = random_pairs(len(ids), n, rng)
@@ -167,8 +172,7 @@ def load_pool(task: str, build: bool = True, rebuild: bool = False,
         if int(pool.get("version", -1)) != POOL_VERSION:
             raise ValueError(f"{path} holds pool version {int(pool.get('version', -1))}, this code expects "
                              f"{POOL_VERSION}: rebuild it with python benchmarks/heldout.py --task {task} --rebuild")
-        now = pool_assets(task)
-        changed = [k for k in ("reference", "dynamics") if str(pool[f"{k}_sha256"]) != now[k]]
+        changed = changed_assets(task, pool)
         if changed:
             print(f"warning: the {task} held-out pool was flown with other {' and '.join(changed)} assets than "
                 f"today's; its flights are still fixed data, but rebuild it to score today's agents: "
@@ -269,8 +273,7 @@ def main(argv: list[str] | None = None) -> int:
         ids, inv = np.unique(pool["traj"], return_inverse=True)
         ret = np.bincount(inv, weights=pool["reward"])
         summary[task] = {"trajectories": int(len(ids)), "steps": int(len(pool["traj"])),
-                         "build_s": float(pool["build_s"]), "assets_changed": [
-                             k for k, v in pool_assets(task).items() if str(pool[f"{k}_sha256"]) != v],
+                         "build_s": float(pool["build_s"]), "assets_changed": changed_assets(task, pool),
                          "median_return": {a: float(np.median(ret[pool["agent"] == c])) for c, a in enumerate(AGENTS)}}
     print(json.dumps(summary))
     return 0

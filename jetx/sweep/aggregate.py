@@ -422,6 +422,11 @@ class GridCell:
     rank_corr: Stats
 
 
+def values_order(values: Iterable[Any]) -> tuple:
+    """Sort key of a combination of setting values: numbers by value, then text, unset last."""
+    return tuple((v is None, v if isinstance(v, (int, float)) else 0, str(v)) for v in values)
+
+
 def grid_cells(data: SweepData) -> list[GridCell]:
     """Every (task, model, varied-settings combination) with finished, evaluated runs, in the paper's
     task and model order, then by the settings' values."""
@@ -434,8 +439,7 @@ def grid_cells(data: SweepData) -> list[GridCell]:
 
     def sort_key(item: tuple) -> tuple:
         (task, model, _), (point, _) = item
-        vals = tuple((v is None, v if isinstance(v, (int, float)) else 0, str(v)) for v in point.values())
-        return (_order(task, TASK_ORDER), task, _order(model, MODEL_ORDER), model, vals)
+        return (_order(task, TASK_ORDER), task, _order(model, MODEL_ORDER), model, values_order(point.values()))
 
     return [GridCell(task, model, point, Stats.of(r.orr for r in runs), Stats.of(r.rank_corr for r in runs))
             for (task, model, _), (point, runs) in sorted(groups.items(), key=sort_key)]

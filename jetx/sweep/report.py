@@ -6,10 +6,11 @@ From a sweep folder, any folder of run folders, or a folder of results files alo
 * ``table1.md`` / ``table1.csv`` (and ``sensitivity.md`` / ``.csv`` when a setting varies),
   `jetx.sweep.aggregate`;
 * ``report.html``: one self-contained file (plotly.js embedded once, no network) with the overview,
-  Table 1, Figure 4 (learning curves of the base-point runs per task, median and IQR over repeats,
-  `jetx.viz.plots.learning_curves`), Figure 5 (the evaluation rollouts of each task and model's best
-  repeat by ORR, coloured by each rollout's regret), Figure 6 (per varied setting, ORR and final rank
-  correlation against its values and the NN-minus-tree gap) and every run with its numbers;
+  Table 1, Figure 4 (learning curves per task, median and IQR over repeats, of the base-point runs per
+  model or, in a grid study, of every cell; `jetx.viz.plots.learning_curves`), Figure 5 (the evaluation
+  rollouts of each task and model's best repeat by ORR, coloured by each rollout's regret), Figure 6 (per
+  varied setting, ORR and final rank correlation against its values and the NN-minus-tree gap) and every
+  run with its numbers;
 * with ``img``: Figures 4 and 5 as PNG images per task (``NAME-fig4-TASK.png``, ``NAME-fig5-TASK.png``,
   `jetx.viz.png`), for Markdown documents.
 """
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import html
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -44,6 +46,7 @@ from jetx.sweep.aggregate import (
     status_counts,
     table1,
     table1_markdown,
+    values_order,
     write_tables,
 )
 from jetx.sweep.results import RunRecord
@@ -127,15 +130,53 @@ def _base_runs(data: SweepData, task: str) -> list[RunRecord]:
                   key=lambda r: (order[r.model], r.seed))
 
 
+@dataclass(frozen=True)
+class _CellRun:
+    """A run relabelled with its grid cell, so that learning curves pool the repeats of one cell."""
+
+    run: RunRecord
+    group: str
+
+    @property
+    def name(self) -> str:
+        return self.run.name
+
+    def metric_series(self, key: str) -> tuple[np.ndarray, np.ndarray]:
+        return self.run.metric_series(key)
+
+
+def is_grid(data: SweepData) -> bool:
+    """Whether the study crosses two or more settings (a grid), so every cell is a point of interest."""
+    return len(data.varied) >= 2
+
+
+def _cell_runs(data: SweepData, task: str) -> list[_CellRun]:
+    """The task's runs with episodes, each labelled by model and its varied settings, in the grid's order."""
+    order = {m: i for i, m in enumerate(data.models())}
+
+    def key(r: RunRecord) -> tuple:
+        return (order[r.model], values_order(r.settings.get(f) for f in data.varied), r.seed)
+
+    runs = sorted((r for r in data.runs if r.task == task and r.episodes_done > 0), key=key)
+    return [_CellRun(r, MODEL_LABELS.get(r.model, r.model) + ", " + ", ".join(
+        f"{f} {format_value(r.settings.get(f))}" for f in data.varied)) for r in runs]
+
+
 def curves_figure(data: SweepData, task: str, window: int) -> go.Figure | None:
-    """Figure 4 of one task: learning curves of its base-point runs (median and IQR per model)."""
+    """Figure 4 of one task: learning curves, median and IQR over repeats, of its base-point runs per
+    model, or, in a grid study, of every cell."""
     from jetx.viz.plots import learning_curves
 
-    runs = [r for r in _base_runs(data, task) if r.metrics.get("episode")]
+    runs: list[Any]
+    if is_grid(data):
+        runs = [c for c in _cell_runs(data, task) if c.run.metrics.get("episode")]
+    else:
+        runs = [r for r in _base_runs(data, task) if r.metrics.get("episode")]
     if not runs:
         return None
     fig = learning_curves(runs, window=window)
-    fig.update_layout(title=dict(text=f"{task.capitalize()}: learning curves ({len(runs)} runs; median "
+    what = "per grid cell; " if is_grid(data) else ""
+    fig.update_layout(title=dict(text=f"{task.capitalize()}: learning curves ({len(runs)} runs; {what}median "
                                       f"and IQR over repeats, window {window})"))
     return fig
 

@@ -24,7 +24,7 @@ import pytest
 
 from jetx.cli import main
 from jetx.sweep import aggregate as agg
-from jetx.sweep.report import sweep_report
+from jetx.sweep.report import curves_figure, sweep_report
 from jetx.sweep.results import RunRecord, read_results, read_run, write_result
 from jetx.sweep.runner import (MANIFEST, MANIFEST_FORMAT, MANIFEST_VERSION, SweepView, format_summary, run_sweep,
                                run_state)
@@ -353,6 +353,20 @@ def test_grid_cells_of_two_varied_settings_by_hand(tmp_path):
     assert "| chase | Tree (0-1) | 50 | structure | 3 | .200 [.100, .300] | .000 | .500 |" in md
     paths = agg.write_tables(data, tmp_path)
     assert paths["grid_md"].read_text().endswith(md) and "50,structure,3,0.2" in paths["grid_csv"].read_text()
+
+
+def test_grid_learning_curves_pool_the_repeats_of_each_cell(tmp_path):
+    _manifest(tmp_path, {"episodes": 20, "prefs": 100}, {"query": ["random", "structure"], "prefs": [50, 100]})
+    for (query, prefs), seeds in {("random", 100): 2, ("structure", 50): 3, ("random", 50): 1}.items():
+        for seed in range(seeds):
+            _hand_run(tmp_path, "chase", "tree", seed, 0.1, tau=0.5, **{"query": query, "prefs": prefs})
+    data = agg.load_sweep(tmp_path)
+    fig = curves_figure(data, "chase", window=2)
+    legend = [t.name for t in fig.data if t.showlegend]
+    # one entry per cell, in the grid's order (budget, then strategy), each naming its repeats
+    assert legend == ["Tree (0-1), prefs 50, query random", "Tree (0-1), prefs 50, query structure (3 runs)",
+                      "Tree (0-1), prefs 100, query random (2 runs)"]
+    assert "6 runs; per grid cell" in fig.layout.title.text
 
 
 def test_sensitivity_leaves_out_runs_still_in_flight(tmp_path):

@@ -8,6 +8,8 @@ are exact, which is what resuming and backend equivalence are judged by.
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import math
 import os
@@ -91,7 +93,8 @@ def test_one_at_a_time_expansion_shares_the_base_point(tmp_path):
 
 
 @pytest.mark.parametrize("name, runs", [("table1", 90), ("table1-jetx", 30), ("sensitivity", 480), ("tiny", 8), ("land-mini", 18),
-                                       ("query", 60), ("query-mini", 12)])
+                                       ("query", 60), ("query-mini", 12), ("query-mixed", 20),
+                                       ("query-jetx", 60)])
 def test_shipped_specs_expand_to_the_papers_studies(name, runs, capsys):
     path = Path(__file__).resolve().parents[2] / "sweeps" / f"{name}.toml"
     spec = load_spec(path)
@@ -627,10 +630,17 @@ def test_sweep_varies_query_and_the_study_spec_expands_as_planned():
         assert {t for t, _, _ in cells} == {"chase", "follow"} and {p.model for p in plans} == {model}
         for task in ("chase", "follow"):
             assert (task, "random", 1000) in cells
-            for s in STRATEGIES[1:]:
+            for s in ("disagreement", "structure"):
                 assert {(task, s, 250), (task, s, 1000)} <= cells
         assert len(study.seeds) >= 5 and all(p.config().episodes == 200 for p in plans)
         # the random-1000 cells are Table 1's runs of the same names and settings (their results are reused)
         table1 = {p.name: p.config() for p in load_spec(sweeps / table1_file).plans()}
         base = [p for p in plans if p.config().query == "random" and p.config().prefs == 1000]
         assert len(base) == 10 and all(table1.get(p.name) == p.config() for p in base)
+    # the mixed strategy's runs are the query study's, bar the strategy (its random cells are the baseline)
+    mixed = load_spec(sweeps / "query-mixed.toml").plans()
+    query = {(p.task, p.seed, p.config().prefs): p.config() for p in load_spec(sweeps / "query.toml").plans()
+             if p.config().query == "random"}
+    assert len(mixed) == 20 and {p.config().query for p in mixed} == {"mixed"} and "mixed" in STRATEGIES
+    assert all(dataclasses.replace(p.config(), query="random") == query[(p.task, p.seed, p.config().prefs)]
+               for p in mixed)

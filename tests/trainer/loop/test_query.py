@@ -164,6 +164,27 @@ def test_disagreement_and_structure_fall_back_to_coverage_without_strict_answers
         assert len(set(touched)) == 12 and not set(touched) & seen  # six disjoint pairs of fresh trajectories
 
 
+def test_mixed_asks_structures_pairs_and_random_ones_in_the_stated_share():
+    from jetx.trainer.loop.query import StructurePairs
+
+    pr = problem()
+    data = data_of(pr, 40)
+    n_random = 0
+    for seed in range(300):  # the online loop's call: one pair, new flight 23 against the earlier ones
+        (q,) = select_pairs("mixed", data, 1, np.random.default_rng(seed), candidates=partner_candidates(23, 23))
+        assert q.a == 23
+        n_random += "random share" in q.reason
+    assert 120 <= n_random <= 180  # binomial(300, 1/2): 150 +- 8.7 sd
+    # a batch: first structure's picks (given the generator after the share's draw), then random others
+    got = select_pairs("mixed", data, 12, np.random.default_rng(3))
+    active = [q for q in got if "random share" not in q.reason]
+    rng = np.random.default_rng(3)
+    assert len(active) == 12 - rng.binomial(12, 0.5) and 0 < len(active) < 12
+    assert got[: len(active)] == active
+    cand = candidate_pairs(np.unique(pr.traj), data.answered())
+    assert keys(active) == keys(StructurePairs().select(data, cand, len(active), rng))
+
+
 # -- the online loop ----------------------------------------------------------------------------------
 
 

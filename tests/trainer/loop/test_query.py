@@ -209,14 +209,15 @@ def test_loop_with_query_random_asks_exactly_the_papers_pairs(cache_dir, tmp_pat
         done += k
 
 
-def test_loop_with_an_active_query_keeps_the_loops_contract(cache_dir, tmp_path):
+@pytest.mark.parametrize("strategy", ["structure", "mixed"])
+def test_loop_with_an_active_query_keeps_the_loops_contract(cache_dir, tmp_path, strategy):
     from jetx.trainer.loop.config import TrainConfig
     from jetx.trainer.loop.online import _prefs_after, resume, train
     from jetx.trainer.loop.runs import content_digest
     from jetx.trainer.loop.store import RunStore
 
     cfg = TrainConfig(**{**CHEAP, "task": "chase", "model": "tree", "episodes": 5, "prefs": 9, "seed": 3,
-                         "query": "structure"})
+                         "query": strategy})
 
     class Crash(Exception):
         pass
@@ -232,7 +233,20 @@ def test_loop_with_an_active_query_keeps_the_loops_contract(cache_dir, tmp_path)
     assert content_digest(tmp_path / "cut") == content_digest(tmp_path / "whole")
     with RunStore.open(tmp_path / "whole") as store:
         prefs = store.preferences()
-        assert store.config["train"]["query"] == "structure"
+        assert store.config["train"]["query"] == strategy
     assert len(prefs) == _prefs_after(cfg, 5)
     assert np.all(prefs.a == prefs.episode - 1) and np.all(prefs.b < prefs.a)
     assert len({frozenset(x) for x in zip(prefs.a.tolist(), prefs.b.tolist())}) == len(prefs)
+
+
+def test_pair_contrast_script_measures_gaps_in_return_sd_and_the_worst_flights_share():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[3] / "scripts" / "pair_contrast.py"
+    spec = importlib.util.spec_from_file_location("pair_contrast", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    G = np.array([0.0, 1.0, 2.0, 3.0, 10.0])  # sd 3.5214; 25th percentile 1.0
+    gap, worst = module.pair_contrast(G, np.array([4, 2]), np.array([0, 3]))
+    assert gap == pytest.approx(np.median([10.0, 1.0]) / G.std()) and worst == 0.5  # only (4, 0) has a worst flight

@@ -123,8 +123,8 @@ def query_cmd(
         None, "--preferences", help="Preferences answered so far (as jetx fit); may be empty or left out for "
         "the first round. Pairs in it are never asked again."),
     n: int = typer.Option(10, "--n", help="How many pairs to ask next."),
-    strategy: str = typer.Option("random", "--strategy", help="random (the paper's), disagreement or structure "
-                                 "(docs/query.md)."),
+    strategy: str = typer.Option("random", "--strategy", help="random (the paper's), disagreement, structure or "
+                                 "mixed (docs/query.md)."),
     out: Optional[Path] = typer.Option(None, "--out", help="Also write the pairs to this CSV (or .parquet)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the strategy's random draws (same seed, same pairs)."),
     features: Optional[str] = typer.Option(None, "--features", help="Comma-separated feature columns "
@@ -207,7 +207,7 @@ def train_cmd(
         "loop waits for answers) or one person's name (only their answers: their own tree)."),
     query: Optional[str] = typer.Option(
         None, "--query", help="How each new flight's partners are chosen: random (default, the paper's), "
-        "disagreement or structure (see docs/query.md)."),
+        "disagreement, structure or mixed (see docs/query.md)."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar or summary."),
 ) -> None:
     """Learn a reward model online from oracle preferences with a PETS agent (no options: a short demo)."""
@@ -459,7 +459,7 @@ def label_cmd(
                                          "run (default: until the queue is empty)."),
     require_token: bool = typer.Option(False, "--require-token", help="Demand the token on loopback too."),
     query: str = typer.Option("random", "--query", help="How the pairs after the run's asked ones are chosen: "
-                              "random (the queue's own order), disagreement or structure (docs/query.md)."),
+                              "random (the queue's own order), disagreement, structure or mixed (docs/query.md)."),
 ) -> None:
     """Label pairs of flights in the browser: 3D playback side by side or overlaid, answers saved at once."""
     from jetx.label.session import serve_labels

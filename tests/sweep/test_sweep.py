@@ -94,7 +94,7 @@ def test_one_at_a_time_expansion_shares_the_base_point(tmp_path):
 
 @pytest.mark.parametrize("name, runs", [("table1", 90), ("table1-jetx", 30), ("sensitivity", 480), ("tiny", 8), ("land-mini", 18),
                                        ("query", 60), ("query-mini", 12), ("query-mixed", 20),
-                                       ("query-jetx", 60)])
+                                       ("query-jetx", 30)])
 def test_shipped_specs_expand_to_the_papers_studies(name, runs, capsys):
     path = Path(__file__).resolve().parents[2] / "sweeps" / f"{name}.toml"
     spec = load_spec(path)
@@ -622,21 +622,25 @@ def test_sweep_varies_query_and_the_study_spec_expands_as_planned():
         parse_spec({"sweep": {"name": "q", "tasks": ["chase"], "models": ["tree"], "seeds": 1},
                     "vary": {"query": ["best"]}})
     sweeps = Path(__file__).resolve().parents[2] / "sweeps"
-    for study_file, table1_file, model in (("query.toml", "table1.toml", "tree"),
-                                           ("query-jetx.toml", "table1-jetx.toml", "tree-jetx")):
-        study = load_spec(sweeps / study_file)
-        plans = study.plans()
-        cells = {(p.task, p.config().query, p.config().prefs) for p in plans}
-        assert {t for t, _, _ in cells} == {"chase", "follow"} and {p.model for p in plans} == {model}
-        for task in ("chase", "follow"):
-            assert (task, "random", 1000) in cells
-            for s in ("disagreement", "structure"):
-                assert {(task, s, 250), (task, s, 1000)} <= cells
-        assert len(study.seeds) >= 5 and all(p.config().episodes == 200 for p in plans)
-        # the random-1000 cells are Table 1's runs of the same names and settings (their results are reused)
-        table1 = {p.name: p.config() for p in load_spec(sweeps / table1_file).plans()}
-        base = [p for p in plans if p.config().query == "random" and p.config().prefs == 1000]
-        assert len(base) == 10 and all(table1.get(p.name) == p.config() for p in base)
+    study = load_spec(sweeps / "query.toml")
+    plans = study.plans()
+    cells = {(p.task, p.config().query, p.config().prefs) for p in plans}
+    assert {t for t, _, _ in cells} == {"chase", "follow"} and {p.model for p in plans} == {"tree"}
+    for task in ("chase", "follow"):
+        assert (task, "random", 1000) in cells
+        for s in ("disagreement", "structure"):
+            assert {(task, s, 250), (task, s, 1000)} <= cells
+    assert len(study.seeds) >= 5 and all(p.config().episodes == 200 for p in plans)
+    # the random-1000 cells are Table 1's runs of the same names and settings (their results are reused)
+    table1 = {p.name: p.config() for p in load_spec(sweeps / "table1.toml").plans()}
+    base = [p for p in plans if p.config().query == "random" and p.config().prefs == 1000]
+    assert len(base) == 10 and all(table1.get(p.name) == p.config() for p in base)
+    # jetx's recipe at a quarter of the labels: its baseline is Table 1's jetx column, bar the budget
+    jetx = load_spec(sweeps / "query-jetx.toml").plans()
+    table1_jetx = {(p.task, p.seed): p.config() for p in load_spec(sweeps / "table1-jetx.toml").plans()}
+    assert {(p.config().query, p.config().prefs) for p in jetx} == {(q, 250) for q in ("random", "structure", "mixed")}
+    assert all(dataclasses.replace(p.config(), query="random", prefs=1000) == table1_jetx[(p.task, p.seed)]
+               for p in jetx)
     # the mixed strategy's runs are the query study's, bar the strategy (its random cells are the baseline)
     mixed = load_spec(sweeps / "query-mixed.toml").plans()
     query = {(p.task, p.seed, p.config().prefs): p.config() for p in load_spec(sweeps / "query.toml").plans()

@@ -36,6 +36,11 @@ preferences, N trajectories, n pairs asked for):
   online loop and labelling sessions pass theirs), plus O(M C + C^3 + n M C) for C leaves and bands
   (C <= 3 x leaves): 0.9 s of CPU for 10 pairs at the paper's scale, fit included.
 
+* ``mixed``: ``structure`` for each pair with probability 1/2, uniform random pairs for the others (one
+  binomial draw per call). Active strategies ask about flights the tree scores alike and seldom set a good
+  flight against a poor one; the random half keeps those coarse comparisons. Costs ``structure``'s call
+  when it asks any pair, O(n) otherwise.
+
 Until some preference is strict (none answered yet, or ties only) no tree can be fitted, and the two
 model-based strategies ask `coverage` pairs instead: pairs of trajectories no preference has compared,
 at random, so the first round touches as many trajectories as possible.
@@ -567,5 +572,43 @@ def _bernoulli_var(z: np.ndarray) -> np.ndarray:
     return e / (1.0 + e) ** 2
 
 
-_REGISTRY: dict[str, PairStrategy] = {s.name: s for s in (RandomPairs(), BootstrapDisagreement(), StructurePairs())}
+# --------------------------------------------------------------------------------------------------
+# mixed: an active strategy for some pairs, random for the rest
+# --------------------------------------------------------------------------------------------------
+
+
+class MixedPairs:
+    """`structure` for each pair with probability 1 - `random_share`, uniform random pairs for the rest.
+
+    Active strategies ask about flights the tree scores alike, so on their own they seldom set a good flight
+    against a poor one (in the online study, pairs 2-5x closer in oracle return than random ones, and a
+    third fewer with one of the run's worst flights); the random share keeps those coarse comparisons,
+    which anchor the reward's scale where the planner needs it most.
+    """
+
+    name = "mixed"
+    summary = ("structure for half the pairs (a binomial draw), uniform random pairs for the rest; "
+               "structure's cost when it asks any pair, O(n) otherwise")
+
+    def __init__(self, active: PairStrategy | None = None, random_share: float = 0.5) -> None:
+        if not 0.0 <= random_share <= 1.0:
+            raise ValueError(f"random_share must be in [0, 1], got {random_share}")
+        self.active = active if active is not None else StructurePairs()
+        self.random_share = random_share
+
+    def select(self, data: QueryData, candidates: np.ndarray, n: int, rng: np.random.Generator) -> list[Query]:
+        # one binomial draw per call, so the online loop's one or two pairs per episode still mix over a run
+        n_random = int(rng.binomial(n, self.random_share))
+        chosen = self.active.select(data, candidates, n - n_random, rng) if n > n_random else []
+        if n_random == 0:
+            return chosen
+        taken = np.array([(q.a, q.b) for q in chosen], dtype=np.int64).reshape(-1, 2)
+        rest = candidates[~np.isin(_pair_codes(candidates), _pair_codes(taken))]
+        drawn = RandomPairs().select(data, rest, min(n_random, len(rest)), rng)
+        return chosen + [Query(q.a, q.b, q.score, f"drawn uniformly at random (the random share of "
+                                                  f"{self.name})") for q in drawn]
+
+
+_REGISTRY: dict[str, PairStrategy] = {s.name: s for s in (RandomPairs(), BootstrapDisagreement(), StructurePairs(),
+                                                           MixedPairs())}
 STRATEGIES: tuple[str, ...] = tuple(_REGISTRY)

@@ -96,6 +96,11 @@ class SweepData:
         """Whether every varied setting (but `except_factor`) of `run` has its base value."""
         return all(same_value(run.settings.get(f), self.base.get(f)) for f in self.varied if f != except_factor)
 
+    @property
+    def is_grid(self) -> bool:
+        """Whether the study crosses two or more settings (a grid), so every cell is a point of interest."""
+        return len(self.varied) >= 2
+
     def tasks(self) -> list[str]:
         """Tasks present, in the paper's order."""
         present = {r.task for r in self.runs}
@@ -499,7 +504,7 @@ def write_tables(data: SweepData, folder: Path) -> dict[str, Path]:
                                            + sensitivity_markdown(points, gaps, data))
         paths["sensitivity_csv"] = folder / "sensitivity.csv"
         paths["sensitivity_csv"].write_text(sensitivity_csv(points, gaps))
-    if len(data.varied) >= 2:
+    if data.is_grid:
         cells = grid_cells(data)
         paths["grid_md"] = folder / "grid.md"
         paths["grid_md"].write_text(f"# {data.name}: every cell of the grid\n\nFinished, evaluated runs per task, "

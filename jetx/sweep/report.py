@@ -145,11 +145,6 @@ class _CellRun:
         return self.run.metric_series(key)
 
 
-def is_grid(data: SweepData) -> bool:
-    """Whether the study crosses two or more settings (a grid), so every cell is a point of interest."""
-    return len(data.varied) >= 2
-
-
 def _cell_runs(data: SweepData, task: str) -> list[_CellRun]:
     """The task's runs with episodes, each labelled by model and its varied settings, in the grid's order."""
     order = {m: i for i, m in enumerate(data.models())}
@@ -168,14 +163,14 @@ def curves_figure(data: SweepData, task: str, window: int) -> go.Figure | None:
     from jetx.viz.plots import learning_curves
 
     runs: list[Any]
-    if is_grid(data):
+    if data.is_grid:
         runs = [c for c in _cell_runs(data, task) if c.run.metrics.get("episode")]
     else:
         runs = [r for r in _base_runs(data, task) if r.metrics.get("episode")]
     if not runs:
         return None
     fig = learning_curves(runs, window=window)
-    what = "per grid cell; " if is_grid(data) else ""
+    what = "per grid cell; " if data.is_grid else ""
     fig.update_layout(title=dict(text=f"{task.capitalize()}: learning curves ({len(runs)} runs; {what}median "
                                       f"and IQR over repeats, window {window})"))
     return fig

@@ -581,7 +581,7 @@ class MixedPairs:
     """`structure` for each pair with probability 1 - `random_share`, uniform random pairs for the rest.
 
     Active strategies ask about flights the tree scores alike, so on their own they seldom set a good flight
-    against a poor one (in the online study, pairs 2-5x closer in oracle return than random ones, and a
+    against a poor one (in the online study, pairs 1.7-8x closer in oracle return than random ones, and a
     third fewer with one of the run's worst flights); the random share keeps those coarse comparisons,
     which anchor the reward's scale where the planner needs it most.
     """

@@ -158,19 +158,19 @@ def _cell_runs(data: SweepData, task: str) -> list[_CellRun]:
 
 
 def curves_figure(data: SweepData, task: str, window: int) -> go.Figure | None:
-    """Figure 4 of one task: learning curves, median and IQR over repeats, of its base-point runs per
-    model, or, in a grid study, of every cell."""
+    """Figure 4 of one task: learning curves, median and IQR over repeats, per model; in a study that
+    varies settings, of every cell (every value of a single varied setting, every combination of several)."""
     from jetx.viz.plots import learning_curves
 
     runs: list[Any]
-    if data.is_grid:
+    if data.varied:
         runs = [c for c in _cell_runs(data, task) if c.run.metrics.get("episode")]
     else:
         runs = [r for r in _base_runs(data, task) if r.metrics.get("episode")]
     if not runs:
         return None
     fig = learning_curves(runs, window=window)
-    what = "per grid cell; " if data.is_grid else ""
+    what = ("per grid cell; " if data.is_grid else f"per value of {data.varied[0]}; ") if data.varied else ""
     fig.update_layout(title=dict(text=f"{task.capitalize()}: learning curves ({len(runs)} runs; {what}median "
                                       f"and IQR over repeats, window {window})"))
     return fig

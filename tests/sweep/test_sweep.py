@@ -372,6 +372,19 @@ def test_grid_learning_curves_pool_the_repeats_of_each_cell(tmp_path):
     assert "6 runs; per grid cell" in fig.layout.title.text
 
 
+def test_one_factor_study_draws_learning_curves_per_value(tmp_path):
+    _manifest(tmp_path, {"episodes": 20, "prefs": 100}, {"query": ["random", "structure"]})
+    for query, seeds in {"random": 2, "structure": 1}.items():
+        for seed in range(seeds):
+            _hand_run(tmp_path, "chase", "tree", seed, 0.1, tau=0.5, **{"query": query})
+    data = agg.load_sweep(tmp_path)
+    assert data.varied == ["query"] and not data.is_grid
+    fig = curves_figure(data, "chase", window=2)
+    assert [t.name for t in fig.data if t.showlegend] == ["Tree (0-1), query random (2 runs)",
+                                                          "Tree (0-1), query structure"]
+    assert "3 runs; per value of query" in fig.layout.title.text
+
+
 def test_sensitivity_leaves_out_runs_still_in_flight(tmp_path):
     """A noisy run in flight has no recorded target error rate yet: it must not become a row of its own."""
     _manifest(tmp_path, {"episodes": 20, "prefs": 100, "error_rate": 0.0}, {"error_rate": [0.3]})

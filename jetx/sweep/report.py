@@ -170,7 +170,9 @@ def curves_figure(data: SweepData, task: str, window: int) -> go.Figure | None:
     if not runs:
         return None
     fig = learning_curves(runs, window=window)
-    what = ("per grid cell; " if data.is_grid else f"per value of {data.varied[0]}; ") if data.varied else ""
+    what = ""
+    if data.varied:
+        what = "per grid cell; " if data.is_grid else f"per value of {data.varied[0]}; "
     fig.update_layout(title=dict(text=f"{task.capitalize()}: learning curves ({len(runs)} runs; {what}median "
                                       f"and IQR over repeats, window {window})"))
     return fig

@@ -53,6 +53,7 @@ from typing import Any, Iterator
 import numpy as np
 
 from jetx.errors import JetxError
+from jetx.fs import sqlite_readonly_uri
 from jetx.trainer.reward.tree import RewardTree
 from jetx.trainer.flight.trajectory import Trajectory
 
@@ -267,7 +268,7 @@ class RunStore:
             raise JetxError(f"{path}: not a jetx run store (not an SQLite file)")
         try:
             if readonly:
-                conn = sqlite3.connect(f"file:{path}?mode=ro", uri=True, isolation_level=None, timeout=30.0)
+                conn = sqlite3.connect(sqlite_readonly_uri(path), uri=True, isolation_level=None, timeout=30.0)
             else:
                 conn = sqlite3.connect(path, isolation_level=None, timeout=30.0)
             store = cls(conn, path, readonly)

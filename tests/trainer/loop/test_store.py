@@ -106,3 +106,18 @@ def test_read_only_store_refuses_writes(tmp_path):
     store = RunStore.open(tmp_path / "run", readonly=True)
     with pytest.raises(JetxError, match="read-only"):
         store.set_status("running")
+
+
+@pytest.mark.parametrize("name", ["run#1", "run?mode=rwc", "run%41", "run \udcff"])
+def test_read_only_open_of_a_run_whose_name_a_uri_would_cut(tmp_path, name):
+    rng = np.random.default_rng(3)
+    with RunStore.create(tmp_path / name, {"task": "chase", "seed": 0}) as store:
+        store.add_trajectory(make_traj(rng), episode=0)
+    def files() -> list[str]:  # SQLite's own -wal/-shm companions of a WAL store aside
+        return sorted(p.name for p in tmp_path.rglob("*") if not p.name.endswith(("-wal", "-shm")))
+
+    before = files()
+    store = RunStore.open(tmp_path / name)
+    assert store.config == {"task": "chase", "seed": 0}
+    assert store.features()[0].shape == (5, 30)
+    assert files() == before  # no stray file made by a cut path

@@ -34,8 +34,13 @@ def two_experts(tmp_path):
             store.add_trajectory(Trajectory("chase", np.zeros((6, 37)), np.zeros((5, 4)), f, np.zeros(5)))
         for a, b, p in ALICE:
             store.add_preference(a, b, p, "alice")
-        for a, b, p in BOB:
+        for a, b, p in BOB[:4] + BOB[5:]:
             store.add_preference(a, b, p, "bob")
+        # The store now refuses a second answer to a pair in either order; runs written before it did can
+        # hold one, so bob's repeat of {2, 3} goes in as such a run has it.
+        a, b, p = BOB[4]
+        store._conn.execute("INSERT INTO preferences(a, b, p, annotator, created) VALUES (?, ?, ?, 'bob', 0)",
+                            (a, b, p))
     return run
 
 

@@ -45,7 +45,7 @@ import io
 import json
 import sqlite3
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
@@ -349,15 +349,27 @@ class RunStore:
         if self._in_transaction:
             yield self
             return
-        self._conn.execute("BEGIN IMMEDIATE")
-        self._in_transaction = True
         try:
-            yield self
-        except BaseException:
-            self._conn.execute("ROLLBACK")
-            raise
-        else:
-            self._conn.execute("COMMIT")
+            self._conn.execute("BEGIN IMMEDIATE")
+            self._in_transaction = True
+            try:
+                yield self
+            except BaseException:
+                with suppress(sqlite3.Error):
+                    self._conn.execute("ROLLBACK")
+                raise
+            else:
+                try:
+                    self._conn.execute("COMMIT")
+                except sqlite3.Error:
+                    with suppress(sqlite3.Error):
+                        self._conn.execute("ROLLBACK")
+                    raise
+        except sqlite3.OperationalError as exc:
+            # Disk full, an I/O error or a lock held too long: SQLite has rolled this transaction back,
+            # so the store holds everything up to the last one that committed.
+            raise JetxError(f"{self.path}: cannot write the run store ({_first_line(exc)}); it keeps everything "
+                            "up to the last completed write") from None
         finally:
             self._in_transaction = False
 
@@ -495,6 +507,11 @@ class RunStore:
             raise JetxError(f"preference p = {p} is outside [0, 1]")
         try:
             with self.transaction():
+                # One answer per unordered pair and annotator: (b, a) is the same question as (a, b).
+                if self._conn.execute("SELECT 1 FROM preferences WHERE a = ? AND b = ? AND annotator IS ?",
+                                      (int(b), int(a), annotator)).fetchone():
+                    raise JetxError(f"preference ({a}, {b}) by {annotator!r} rejected: that annotator already "
+                                    f"answered the pair as ({b}, {a})")
                 cur = self._conn.execute(
                     "INSERT INTO preferences(a, b, p, annotator, episode, created, time_spent_s, confidence) "
                     "VALUES (?, ?, ?, ?, ?, ?, ?, ?)",

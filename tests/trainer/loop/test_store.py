@@ -121,3 +121,31 @@ def test_read_only_open_of_a_run_whose_name_a_uri_would_cut(tmp_path, name):
     assert store.config == {"task": "chase", "seed": 0}
     assert store.features()[0].shape == (5, 30)
     assert files() == before  # no stray file made by a cut path
+
+
+def test_a_reversed_pair_from_the_same_annotator_is_refused(tmp_path):
+    rng = np.random.default_rng(4)
+    with RunStore.create(tmp_path / "run", {}) as store:
+        for _ in range(2):
+            store.add_trajectory(make_traj(rng))
+        store.add_preference(0, 1, 1.0, "alice")
+        with pytest.raises(JetxError, match=r"already answered the pair as \(0, 1\)"):
+            store.add_preference(1, 0, 1.0, "alice")
+        store.add_preference(1, 0, 0.0, "bob")  # another annotator may answer it either way
+        assert len(store.preferences("alice")) == 1 and len(store.preferences()) == 2
+
+
+def test_a_full_disk_is_one_clear_error_and_keeps_what_was_written(tmp_path):
+    rng = np.random.default_rng(5)
+    store = RunStore.create(tmp_path / "run", {})
+    store.add_trajectory(make_traj(rng))
+    pages = store._conn.execute("PRAGMA page_count").fetchone()[0]
+    store._conn.execute(f"PRAGMA max_page_count = {pages + 2}")  # the database file cannot grow: SQLITE_FULL
+    big = Trajectory("chase", rng.normal(size=(2001, 37)), rng.uniform(-1, 1, (2000, 4)),
+                     rng.normal(size=(2000, 30)), rng.normal(size=2000), seed=1, end_reason="time_limit")
+    with pytest.raises(JetxError, match="cannot write the run store .*full.*last completed write"):
+        with store.transaction():
+            store.add_trajectory(big)
+    store.close()
+    again = RunStore.open(tmp_path / "run")
+    assert again.n_trajectories() == 1

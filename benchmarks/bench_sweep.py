@@ -65,7 +65,8 @@ def _results(out: Path) -> list[dict]:
 
 
 def main() -> None:
-    from jetx.sweep.runner import available_cores, run_sweep
+    from jetx.sweep.pools import available_cores
+    from jetx.sweep.runner import run_sweep
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=2)
@@ -88,7 +89,7 @@ def main() -> None:
     load_before = os.getloadavg()[0]
 
     # untimed: reference data into the private cache, and the fork server's start-up
-    warm = run_sweep(spec, root / "warm", workers=max(counts), quiet=True)
+    warm = run_sweep(spec, root / "warm", workers=max(counts))
     if warm.failed:
         raise SystemExit(f"warm-up sweep failed: {warm.failed}")
     runs = warm.total
@@ -98,7 +99,7 @@ def main() -> None:
     for w in counts:
         out = root / f"local-{w}"
         t0 = time.perf_counter()
-        s = run_sweep(spec, out, workers=w, quiet=True)
+        s = run_sweep(spec, out, workers=w)
         timings[f"local-{w}"] = time.perf_counter() - t0
         if s.failed:
             raise SystemExit(f"local sweep with {w} workers failed: {s.failed}")
@@ -116,7 +117,7 @@ def main() -> None:
         w = max(counts)
         out = root / f"ray-{w}"
         t0 = time.perf_counter()
-        s = run_sweep(spec, out, workers=w, ray="local", quiet=True)
+        s = run_sweep(spec, out, workers=w, ray="local")
         timings[f"ray-{w}"] = time.perf_counter() - t0  # includes starting the private Ray instance
         if s.failed:
             raise SystemExit(f"Ray sweep failed: {s.failed}")

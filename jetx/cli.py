@@ -411,7 +411,7 @@ def sweep_cmd(
                                 "e.g. docs/results/STUDY to commit as the study goes."),
 ) -> None:
     """Run every train + eval run of a sweep spec in parallel, resumably (re-run to continue)."""
-    from jetx.sweep.runner import sweep_command
+    from jetx.commands.sweeps import sweep_command
 
     code = sweep_command(spec, out, workers, ray, quiet, dry_run, results)
     if code:
@@ -432,14 +432,9 @@ def sweep_report_cmd(
     """Table 1 (median, IQR, min and every repeat's ORR, beside the paper's) as Markdown and CSV, and an
     HTML report with the Figure 4 curves, Figure 5 trajectories and Figure 6 sensitivity panels, from
     run folders or from results files alone."""
-    from jetx.sweep.report import sweep_report
+    from jetx.commands.sweeps import sweep_report_command
 
-    result = sweep_report(folder, out, window, img, commit)
-    for line in result["skipped"]:
-        typer.echo(f"left out: {line}", err=True)
-    typer.echo(result["table1"])
-    for path in result["paths"].values():
-        typer.echo(f"wrote {path}")
+    sweep_report_command(folder, out, window, img, commit)
 
 
 # --- labelling sessions and experts ---------------------------------------------------------------

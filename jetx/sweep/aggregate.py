@@ -157,7 +157,7 @@ def load_sweep(folder: str | Path, commit: str | None = None) -> SweepData:
     """Every run under `folder`: a sweep output folder, any folder of run folders, or a folder of
     results files (`jetx.sweep.results`; then only the files of one commit, `commit` or the one most
     of them share, and `skipped_dirs` names every file left out and why)."""
-    from jetx.sweep.runner import read_manifest
+    from jetx.sweep.folder import read_manifest
     from jetx.trainer.loop.runs import find_runs
 
     folder = Path(folder)

@@ -21,7 +21,7 @@ import html
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -178,22 +178,30 @@ def curves_figure(data: SweepData, task: str, window: int) -> go.Figure | None:
     return fig
 
 
-def _curves(data: SweepData, window: int) -> str:
+def _figures(data: SweepData, figure: Callable[[str], go.Figure | None], div: str, empty: str,
+             caption: str) -> str:
+    """Each task's figure under `caption` (div ids ``DIV-TASK``); a task whose figure cannot be drawn says
+    why, one without one is left out, and `empty` stands where no task has one."""
     out = []
     for task in data.tasks():
         try:
-            fig = curves_figure(data, task, window)
+            fig = figure(task)
         except JetxError as exc:
             out.append(f'<p class="note">{html.escape(task)}: {html.escape(str(exc))}</p>')
             continue
         if fig is not None:
-            out.append(_fig_html(fig, f"curves-{task}"))
+            out.append(_fig_html(fig, f"{div}-{task}"))
     if not out:
-        return '<p class="note">No runs with episodes at the base point.</p>'
+        return f'<p class="note">{empty}</p>'
+    return f'<p class="caption">{caption}</p>' + "\n".join(out)
+
+
+def _curves(data: SweepData, window: int) -> str:
     cap = ("Figure 4 a-e: online ORR of each episode's trajectory, leaves, 0-1 loss on the run's own "
            "preferences, and the reward (Pearson) and rank (Kendall tau) correlation with the oracle on "
            "the task's evaluation dataset, after every update.")
-    return f'<p class="caption">{cap}</p>' + "\n".join(out)
+    return _figures(data, lambda task: curves_figure(data, task, window), "curves",
+                    "No runs with episodes at the base point.", cap)
 
 
 def _rollout_regret(ev: dict[str, Any]) -> np.ndarray:
@@ -267,17 +275,11 @@ def trajectory_figure(data: SweepData, task: str) -> go.Figure | None:
 
 
 def _trajectories(data: SweepData) -> str:
-    figs = []
-    for task in data.tasks():
-        fig = trajectory_figure(data, task)
-        if fig is not None:
-            figs.append(_fig_html(fig, f"traj-{task}"))
-    if not figs:
-        return '<p class="note">No evaluation recorded rollout series (runs evaluated before they were kept).</p>'
     cap = ("Figure 5: the final agents' evaluation rollouts (the same initial conditions for every model), "
            "coloured by each rollout's oracle regret ratio; dashed black: the rollout whose return the "
            "model predicts highest. The oracle and random agents' rollouts are not part of a run's result.")
-    return f'<p class="caption">{cap}</p>' + "\n".join(figs)
+    return _figures(data, lambda task: trajectory_figure(data, task), "traj",
+                    "No evaluation recorded rollout series (runs evaluated before they were kept).", cap)
 
 
 def sensitivity_figure(data: SweepData, factor: str, points: list[SensitivityPoint],
@@ -415,14 +417,32 @@ def write_figures(data: SweepData, folder: str | Path, window: int | None = None
     return paths
 
 
-def sweep_report(folder: str | Path, out: str | Path | None = None, window: int | None = None,
-                 img: str | Path | None = None, commit: str | None = None) -> dict[str, Any]:
-    """`jetx sweep-report`: tables next to the runs, the HTML report at `out` and, with `img`, the PNG
-    figures there. `commit` picks the commit of a results folder (default: the one most files share).
+@dataclass(frozen=True)
+class SweepReport:
+    """What `sweep_report` wrote and found.
 
-    Returns the written paths, Table 1 as Markdown, the status counts, the varied settings, what was
-    left out and the commit.
+    Attributes:
+        paths: every written file by role ('table1_md', 'table1_csv', ..., 'html', 'fig4_TASK', 'fig5_TASK').
+        table1: Table 1 as Markdown.
+        counts: the runs' status counts (`jetx.sweep.aggregate.status_counts`).
+        varied: the settings that vary across the runs.
+        skipped: what was left out and why, one line each.
+        commit: the commit of the results reported.
     """
+
+    paths: dict[str, Path]
+    table1: str
+    counts: dict[str, int]
+    varied: list[str]
+    skipped: list[str]
+    commit: str | None
+
+
+def sweep_report(folder: str | Path, out: str | Path | None = None, window: int | None = None,
+                 img: str | Path | None = None, commit: str | None = None) -> SweepReport:
+    """`jetx sweep-report`: tables next to the runs, the HTML report at `out` (default FOLDER/report.html)
+    and, with `img`, the PNG figures there. `commit` picks the commit of a results folder (default: the
+    one most files share)."""
     html_path = Path(out) if out is not None else Path(folder) / "report.html"
     if html_path.suffix.lower() not in (".html", ".htm"):
         raise JetxError(f"--out {html_path}: the report is HTML; give a .html file")
@@ -431,6 +451,5 @@ def sweep_report(folder: str | Path, out: str | Path | None = None, window: int 
     paths["html"] = build_sweep_report(data, html_path, window=window)
     if img is not None:
         paths.update(write_figures(data, img, window))
-    return {"paths": {k: str(v) for k, v in paths.items()}, "table1": table1_markdown(table1(data)),
-            "counts": status_counts(data), "varied": data.varied, "skipped": data.skipped_dirs,
-            "commit": data.commit}
+    return SweepReport(paths, table1_markdown(table1(data)), status_counts(data), data.varied, data.skipped_dirs,
+                       data.commit)

@@ -4,13 +4,14 @@ A run folder (its SQLite store) holds everything a run computed, 10-120 MB. A re
 the study's tables and figures read, a few tens of kB: the coordinates and full `TrainConfig`, the
 final evaluation (ORR, the three medians, every rollout's return and predicted return and the per-step
 series of `jetx.trainer.loop.evaluate.SERIES_FEATURES`), the final rank and reward correlation, leaves
-and 0-1 loss, every episode's online metrics (paper Figure 4), timings, and the git commit of the code
-that made the run. `jetx sweep` writes one per run as it finishes (``--results DIR``, default
+and 0-1 loss, every episode's online metrics (paper Figure 4), timings, the git commit of the code
+that made the run, and its final reward model (`FinalModel`: a tree whole, an NN by its size and the
+digest of its weights), so that what is said of the model can be checked from the file alone. `jetx sweep` writes one per run as it finishes (``--results DIR``, default
 ``OUT/results``), so a folder of them can be committed as a study goes and an interruption loses only
 the runs in flight; `jetx sweep-report DIR` builds the tables and figures from such a folder alone.
 
 File format (``format`` = RESULT_FORMAT, ``version`` = RESULT_VERSION): `RunRecord.to_dict` plus the
-format fields. Reading a folder (`read_results`) skips, and names, any file that is not a complete
+format fields; a file written before `final_model` existed reads with it None. Reading a folder (`read_results`) skips, and names, any file that is not a complete
 result (truncated, not JSON, another format, fields missing) and any result of another commit than
 the folder's (the commit most of its files share, or the one asked for), so results of different code
 are never mixed silently.
@@ -36,6 +37,61 @@ NOT_FACTORS = ("task", "model", "seed", "torch_threads", "dynamics", "annotator"
 _METRIC_KEYS = {"reward_corr": "eval_pearson", "rank_corr": "eval_kendall"}
 
 
+@dataclass(frozen=True)
+class FinalModel:
+    """The reward model a run ended with (its last update), as its results file records it.
+
+    Attributes:
+        kind: 'tree' or 'nn'.
+        update: the update's number in the run store (1-based).
+        tree: of a tree, its JSON object (`jetx.trainer.reward.tree.RewardTree.from_dict` reads it).
+        parameters: of an NN, its number of weights and biases.
+        layer_sizes: of an NN, the width of each layer from its input features to its one output.
+        sha256: of an NN, the SHA-256 hex digest of its weights blob as stored in the run store
+            (``updates.model_blob`` of run.sqlite).
+    """
+
+    kind: str
+    update: int
+    tree: dict[str, Any] | None = None
+    parameters: int | None = None
+    layer_sizes: tuple[int, ...] | None = None
+    sha256: str | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """The results-file form: the fields that apply to its kind."""
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items() if v is not None}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "FinalModel":
+        """Inverse of `to_dict` (KeyError, TypeError or ValueError if `d` is not one)."""
+        sizes = d.get("layer_sizes")
+        return cls(kind=str(d["kind"]), update=int(d["update"]), tree=d.get("tree"), parameters=d.get("parameters"),
+                   layer_sizes=None if sizes is None else tuple(int(n) for n in sizes), sha256=d.get("sha256"))
+
+
+def final_model(store: Any) -> FinalModel | None:
+    """The last update's reward model of an open `RunStore`, or None (no update yet, or the oracle)."""
+    if store.n_updates == 0:
+        return None
+    up = store.update()
+    if up.model_json is not None:
+        return FinalModel("tree", up.number, tree=json.loads(up.model_json))
+    if up.model_blob is None:
+        return None
+    import hashlib
+
+    import torch
+
+    from jetx.trainer.reward.nn import NNRewardModel
+
+    net = NNRewardModel.from_bytes(up.model_blob, source=f"{store.path} update {up.number}").net
+    linear = [m for m in net.modules() if isinstance(m, torch.nn.Linear)]
+    return FinalModel("nn", up.number, parameters=sum(p.numel() for p in net.parameters()),
+                      layer_sizes=(linear[0].in_features, *(m.out_features for m in linear)),
+                      sha256=hashlib.sha256(up.model_blob).hexdigest())
+
+
 @dataclass
 class RunRecord:
     """One run as the reports see it; from a run folder (`read_run`) or a results file (`from_dict`).
@@ -55,6 +111,8 @@ class RunRecord:
             episode did not record a key).
         evaluation: the final `jetx eval` result (medians, per-rollout returns, predicted returns and
             feature series), or None.
+        final_model: the reward model the run ended with, or None (no update, the oracle, or a results
+            file written before it was recorded).
     """
 
     name: str
@@ -80,6 +138,7 @@ class RunRecord:
     config: dict[str, Any] = field(default_factory=dict)
     metrics: dict[str, list[Any]] = field(default_factory=dict)
     evaluation: dict[str, Any] | None = None
+    final_model: FinalModel | None = None
 
     @property
     def complete(self) -> bool:
@@ -103,6 +162,7 @@ class RunRecord:
         """The results-file form (JSON-able), with format, version and the file name's run name."""
         d = asdict(self)
         d.pop("path")
+        d["final_model"] = None if self.final_model is None else self.final_model.to_dict()
         return {"format": RESULT_FORMAT, "version": RESULT_VERSION, **d}
 
     @classmethod
@@ -112,11 +172,16 @@ class RunRecord:
             raise JetxError(f"{path}: not a jetx run result")
         if int(d.get("version", 0)) > RESULT_VERSION:
             raise JetxError(f"{path}: run result version {d['version']} is newer than this jetx supports")
-        names = [f.name for f in fields(cls) if f.name != "path"]
+        names = [f.name for f in fields(cls) if f.name not in ("path", "final_model")]
         missing = [n for n in names if n not in d]
         if missing:
             raise JetxError(f"{path}: incomplete run result (missing {', '.join(missing[:4])})")
-        return cls(path=path, **{n: d[n] for n in names})
+        model = d.get("final_model")
+        try:
+            final = None if model is None else FinalModel.from_dict(model)
+        except (KeyError, ValueError, TypeError) as exc:
+            raise JetxError(f"{path}: bad final_model ({type(exc).__name__}: {exc})") from None
+        return cls(path=path, final_model=final, **{n: d[n] for n in names})
 
 
 def _read_sweep_result(run_dir: Path, result_file: str) -> dict[str, Any]:
@@ -153,6 +218,7 @@ def read_run(run_dir: Path, eval_rollouts: int | None = None, result_file: str =
         rows = store.metrics()
         sweep_meta = store.get_meta("sweep", {}) or {}
         commit = str((store.versions or {}).get("jetx_commit", "unknown"))
+        model = final_model(store)
     last = rows[-1] if rows else {}
     settings = {k: v for k, v in cfg.to_dict().items() if k not in NOT_FACTORS}
     if sweep_meta.get("error_rate") is not None:
@@ -167,7 +233,7 @@ def read_run(run_dir: Path, eval_rollouts: int | None = None, result_file: str =
         rank_corr=last.get("eval_kendall"), reward_corr=last.get("eval_pearson"), n_leaves=last.get("n_leaves"),
         loss_01=last.get("loss_01"), wall_s=res.get("wall_s"), cpu_s=res.get("cpu_s"),
         max_rss_mb=res.get("max_rss_mb"), error=res.get("error") if res.get("status") == "failed" else None,
-        commit=commit, config=cfg.to_dict(), metrics=_columns(rows), evaluation=ev,
+        commit=commit, config=cfg.to_dict(), metrics=_columns(rows), evaluation=ev, final_model=model,
     )
 
 

@@ -1,7 +1,7 @@
 """What a sweep worker does with one job: prepare a task's reference data, or train and evaluate one run.
 
-A job is a plain JSON-able dict, so the same function serves the local process pool (one forked process
-per job) and Ray (Ray's worker processes, reused across jobs). Every job runs pinned to one thread (torch,
+A job is a frozen `jetx.sweep.jobs` value, so the same function serves the local process pool (one forked
+process per job) and Ray (Ray's worker processes, reused across jobs). Every job runs pinned to one thread (torch,
 OpenMP, MKL, OpenBLAS): parallelism comes from running one job per core, never from threads inside a
 job, which would oversubscribe the cores and also change float results (the loop's bit-for-bit resume
 relies on a fixed thread count).
@@ -14,7 +14,7 @@ Job kinds:
 * ``run``: `jetx.trainer.loop.online.train` (or `resume`, when a killed run's store exists) followed by
   `jetx.trainer.loop.evaluate.evaluate_run`, recording the sweep coordinates in the run store's ``sweep`` meta.
 
-Every job writes its result as JSON next to its output (``result_path``) and appends its output to
+Every job writes its `JobResult` as JSON next to its output (``result_path``) and appends its output to
 ``log_path``; a failed job's result carries the one-line error.
 """
 
@@ -33,9 +33,10 @@ from typing import Any, Iterator
 
 import numpy as np
 
+from jetx.sweep.jobs import CalibratedBeta, Job, JobResult, PrepareJob, PrepareOutcome, RunJob, RunOutcome
+
 THREAD_ENV = {name: "1" for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS",
                                      "NUMEXPR_NUM_THREADS", "NUMBA_NUM_THREADS")}
-RESULT_FORMAT = "jetx.sweep-result"
 
 
 # -- calibration ---------------------------------------------------------------------------------------
@@ -183,28 +184,25 @@ def write_json(path: str | Path, data: dict[str, Any]) -> None:
 # -- the jobs ---------------------------------------------------------------------------------------
 
 
-def _prepare(job: dict[str, Any]) -> dict[str, Any]:
+def _prepare(job: PrepareJob) -> PrepareOutcome:
     from jetx.trainer.loop.config import TrainConfig
     from jetx.trainer.loop.online import reference_settings
     from jetx.trainer.loop.orr_reference import cache_path, load_reference
 
-    cfg = TrainConfig.from_dict(job["config"], source=f"sweep job {job['name']}")
+    cfg = TrainConfig.from_dict(job.config, source=f"sweep job {job.name}")
     settings = reference_settings(cfg)
     t0 = time.perf_counter()
     ref, origin = load_reference(settings)  # the user's cache first: a second sweep reuses the data
-    dest = Path(job["cache_dir"]) / cache_path(settings).name
+    dest = Path(job.cache_dir) / cache_path(settings).name
     if not dest.is_file():
         dest.parent.mkdir(parents=True, exist_ok=True)
         tmp = dest.with_name(f".{dest.name}.tmp{os.getpid()}")
         tmp.write_bytes(ref.to_bytes())
         os.replace(tmp, dest)
-    betas = []
-    for error_rate, gamma, epsilon in job.get("targets", []):
-        beta = calibrate_error_rate(ref, error_rate, gamma, epsilon)
-        betas.append({"error_rate": error_rate, "gamma": gamma, "epsilon": epsilon, "beta": beta})
-    return {"key": job["key"], "task": cfg.task, "origin": origin, "reference_s": time.perf_counter() - t0,
-            "median_oracle": ref.median_oracle, "median_random": ref.median_random,
-            "eval_trajectories": int(np.unique(ref.eval_traj).shape[0]), "betas": betas}
+    betas = tuple(CalibratedBeta(error_rate, gamma, epsilon, calibrate_error_rate(ref, error_rate, gamma, epsilon))
+                  for error_rate, gamma, epsilon in job.targets)
+    return PrepareOutcome(job.key, cfg.task, origin, time.perf_counter() - t0, ref.median_oracle, ref.median_random,
+                          int(np.unique(ref.eval_traj).shape[0]), betas)
 
 
 def _usable_store(run_dir: Path) -> bool:
@@ -245,15 +243,15 @@ def _usable_store(run_dir: Path) -> bool:
     return False
 
 
-def _run(job: dict[str, Any]) -> dict[str, Any]:
+def _run(job: RunJob) -> RunOutcome:
     from jetx.errors import JetxError
     from jetx.trainer.loop.evaluate import evaluate_run, stored_evaluation
     from jetx.trainer.loop.config import TrainConfig
     from jetx.trainer.loop.online import resume, train
     from jetx.trainer.loop.store import RunStore
 
-    run_dir = Path(job["run_dir"])
-    cfg = TrainConfig.from_dict(job["config"], source=f"sweep job {job['name']}")
+    run_dir = Path(job.run_dir)
+    cfg = TrainConfig.from_dict(job.config, source=f"sweep job {job.name}")
     t0 = time.perf_counter()
     if _usable_store(run_dir):
         res = resume(run_dir)
@@ -263,60 +261,61 @@ def _run(job: dict[str, Any]) -> dict[str, Any]:
         res = train(cfg, run_dir)
     t_train = time.perf_counter() - t0
     with RunStore.open(run_dir, readonly=False) as store:
-        store.set_meta("sweep", job["sweep_meta"])
+        store.set_meta("sweep", job.sweep_meta)
     t1 = time.perf_counter()
-    ev = evaluate_run(run_dir, rollouts=int(job["eval_rollouts"]), save=True)
+    ev = evaluate_run(run_dir, rollouts=job.eval_rollouts, save=True)
     t_eval = time.perf_counter() - t1
     with RunStore.open(run_dir, readonly=True) as store:
-        saved = stored_evaluation(store, int(job["eval_rollouts"]))
+        saved = stored_evaluation(store, job.eval_rollouts)
         last = store.last_metrics() or {}
     if saved is None:
         raise JetxError(f"{run_dir}: the evaluation result could not be saved in the run store")
-    return {"orr": ev["orr"], "episodes_done": res.episodes_done, "resumed_from": res.resumed_from,
-            "train_s": t_train, "eval_s": t_eval, "train_timings": res.timings,
-            "final_rank_corr": last.get("eval_kendall"), "final_reward_corr": last.get("eval_pearson"),
-            "n_leaves": last.get("n_leaves")}
+    return RunOutcome(ev["orr"], res.episodes_done, res.resumed_from, t_train, t_eval, res.timings,
+                      last.get("eval_kendall"), last.get("eval_pearson"), last.get("n_leaves"))
 
 
-def execute_job(job: dict[str, Any]) -> dict[str, Any]:
+def execute_job(job: Job) -> JobResult:
     """Run one job in this process and return its result (never raises: failures are results)."""
     from jetx.errors import JetxError
 
-    os.environ.update(job.get("env") or {})
+    os.environ.update(job.env)
     pin_threads()
     _reset_peak_memory()
     t0, c0 = time.perf_counter(), time.process_time()
-    result: dict[str, Any] = {"format": RESULT_FORMAT, "kind": job["kind"], "name": job["name"],
-                              "pid": os.getpid(), "host": socket.gethostname(), "started": time.time()}
+    started = time.time()
+    outcome: PrepareOutcome | RunOutcome | None = None
+    error = None
     try:
-        body = _prepare(job) if job["kind"] == "prepare" else _run(job)
-        result.update(body, status="finished", error=None)
+        outcome = _prepare(job) if isinstance(job, PrepareJob) else _run(job)
     except JetxError as exc:
-        result.update(status="failed", error=str(exc))
+        error = str(exc)
     except BaseException as exc:  # a crash must become a failed result, not a hung sweep
         traceback.print_exc()
         msg = str(exc).splitlines()[0] if str(exc) else ""
-        result.update(status="failed", error=f"{type(exc).__name__}: {msg}".rstrip(": "))
-        if isinstance(exc, KeyboardInterrupt):
-            result["error"] = "interrupted"
+        error = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"{type(exc).__name__}: {msg}".rstrip(": ")
     # cpu_s / wall_s stays at or below 1 for a single-threaded job (below when the core is contended)
-    result.update(wall_s=time.perf_counter() - t0, cpu_s=time.process_time() - c0, **_memory())
-    if job.get("result_path"):
-        write_json(job["result_path"], result)
+    result = JobResult(job.kind, job.name, "failed" if outcome is None else "finished", error, outcome,
+                       pid=os.getpid(), host=socket.gethostname(), started=started,
+                       wall_s=time.perf_counter() - t0, cpu_s=time.process_time() - c0, **_memory())
+    if job.result_path:
+        write_json(job.result_path, result.to_dict())
     return result
 
 
-def process_main(job: dict[str, Any]) -> None:
-    """Entry point of a local pool process: one job, output to its log, exit code 1 on failure."""
-    _exit_with(job.get("watch_pid"))
-    with _output_to(job.get("log_path")):
+def process_main(job: Job, watch_pid: int | None = None) -> None:
+    """Entry point of a local pool process: one job, output to its log, exit code 1 on failure.
+
+    `watch_pid`: the sweep's process, whose end ends this one too.
+    """
+    _exit_with(watch_pid)
+    with _output_to(job.log_path):
         result = execute_job(job)
-    os._exit(0 if result["status"] == "finished" else 1)
+    os._exit(0 if result.finished else 1)
 
 
-def ray_main(job: dict[str, Any]) -> dict[str, Any]:
+def ray_main(job: Job) -> JobResult:
     """Entry point of a Ray task (in a Ray worker process that may serve several jobs in turn)."""
-    with _output_to(job.get("log_path")):
+    with _output_to(job.log_path):
         return execute_job(job)
 
 

@@ -25,11 +25,13 @@ import numpy as np
 import pytest
 
 from jetx.cli import main
+from jetx.commands.sweeps import SweepView, format_summary
 from jetx.sweep import aggregate as agg
+from jetx.sweep.folder import MANIFEST, MANIFEST_FORMAT, MANIFEST_VERSION, run_state
+from jetx.sweep.jobs import JobResult, RunJob
 from jetx.sweep.report import curves_figure, sweep_report
-from jetx.sweep.results import RunRecord, read_results, read_run, write_result
-from jetx.sweep.runner import (MANIFEST, MANIFEST_FORMAT, MANIFEST_VERSION, SweepView, format_summary, run_sweep,
-                               run_state)
+from jetx.sweep.results import FinalModel, RunRecord, read_results, read_run, write_result
+from jetx.sweep.runner import RunsPlanned, run_sweep
 from jetx.sweep.spec import load_spec, parse_spec
 from jetx.sweep.worker import calibrate_error_rate, eval_returns
 from jetx.trainer.loop.config import TrainConfig
@@ -333,10 +335,10 @@ def test_sensitivity_medians_and_nn_minus_tree_gap_by_hand(tmp_path):
     assert (r["is_base"], r["repeats"], float(r["orr_median"])) == ("0", "2", pytest.approx(0.7))
     assert float(rows_csv[("prefs", "50", "mean:chase+land", "nn-tree")]["orr_median"]) == pytest.approx(-0.2)
     result = sweep_report(tmp_path)
-    html = Path(result["paths"]["html"]).read_text()
+    html = Path(result.paths["html"]).read_text()
     assert "Sensitivity to preferences K_max" in html
     assert '"ticktext":["50","\\u003cb\\u003e100\\u003c\\u002fb\\u003e"]' in html  # the base value in bold
-    assert Path(result["paths"]["sensitivity_md"]).read_text().count("(base)") == 2
+    assert Path(result.paths["sensitivity_md"]).read_text().count("(base)") == 2
 
 
 def test_grid_cells_of_two_varied_settings_by_hand(tmp_path):
@@ -413,6 +415,9 @@ def test_results_files_round_trip_and_give_the_report_of_the_run_folders(tmp_pat
         back = RunRecord.from_dict(json.loads(path.read_text()), str(path))
         assert {**back.__dict__, "path": None} == {**record.__dict__, "path": None}
         assert back.metric_series("rank_corr")[1][-1] == record.rank_corr and record.metrics["episode"][0] == 1
+    old = json.loads(path.read_text())
+    del old["final_model"]  # a file written before the final model was recorded
+    assert RunRecord.from_dict(old, str(path)).final_model is None
     from_runs = agg.load_sweep(runs)
     from_files = agg.load_sweep(results)
     assert from_files.skipped_dirs == [] and from_files.commit == from_runs.commit != "unknown"
@@ -422,8 +427,18 @@ def test_results_files_round_trip_and_give_the_report_of_the_run_folders(tmp_pat
     assert "| IQR of ORR, jetx | .050 to .250 |" in md and "| Follow NN | 1: -.100, 2: .200, 0: .300 |" in md
     a = sweep_report(runs, out=tmp_path / "a.html")
     b = sweep_report(results, out=tmp_path / "b.html")
-    assert a["table1"] == b["table1"] and a["counts"] == b["counts"]
-    assert Path(a["paths"]["table1_md"]).read_text() == Path(b["paths"]["table1_md"]).read_text()
+    assert a.table1 == b.table1 and a.counts == b.counts
+    assert Path(a.paths["table1_md"]).read_text() == Path(b.paths["table1_md"]).read_text()
+
+
+@pytest.mark.parametrize("study", sorted(p.name for p in (Path(__file__).resolve().parents[2] / "docs" / "results").iterdir()
+                                         if p.is_dir()))
+def test_committed_results_files_still_load(study):
+    """The studies' committed results files predate the final model: they load whole, with it None."""
+    folder = Path(__file__).resolve().parents[2] / "docs" / "results" / study
+    records, skipped, commit = read_results(folder)
+    assert records and all(r.final_model is None and r.commit == commit for r in records)
+    assert all("made by commit" in line for line in skipped), skipped
 
 
 def test_truncated_and_foreign_commit_results_are_named_and_left_out(tmp_path, capsys):
@@ -463,15 +478,42 @@ def test_sweep_report_errors(tmp_path, capsys):
 
 
 def test_eta_follows_the_episode_rate():
-    view = SweepView("s", total=4, skipped=1, units_total=400, units_done=100, backend="local", slots=2, quiet=True)
+    view = SweepView(show=False)
+    view.runs_planned(RunsPlanned("s", total=4, skipped=1, from_results=0, to_run=3, units_total=400,
+                                  units_done=100, backend="local", slots=2, commit="0" * 40))
     assert view.eta_s() is None
     view.t0 -= 10.0  # 10 s in, 2 runs of 100 episodes finish
     for name in ("a", "b"):
-        job = {"name": name, "run_dir": f"/nonexistent/{name}"}
-        view.started(job, 100, 0)
-        view.finished(job, {"status": "finished"}, 100)
+        job = RunJob(name, "/nonexistent/r.json", "/nonexistent/r.log", {}, f"/nonexistent/{name}", {}, 0, {},
+                     episodes=100, done_before=0, seed_rank=0)
+        view.run_started(job)
+        view.run_ended(job, JobResult("run", name, "finished"))
     assert view.units_done() == 300 and view.done == 2
     assert view.eta_s() == pytest.approx(5.0, rel=0.05)  # 100 left at 20 per second
+    view.run_ended(dataclasses.replace(job, name="c"), JobResult("run", "c", "failed", "boom"))
+    assert view.failed == 1 and view.units_done() == 300
+
+
+def test_job_results_round_trip_through_their_json_form():
+    from jetx.errors import JetxError
+    from jetx.sweep.jobs import CalibratedBeta, PrepareOutcome, RunOutcome
+
+    prep = JobResult("prepare", "chase-k", "finished", None,
+                     PrepareOutcome("chase-k", "chase", "cache", 1.5, -10.0, -100.0, 30,
+                                    (CalibratedBeta(0.3, 1.0, 0.0, 2.5),)), pid=7, host="h", started=1.0,
+                     wall_s=2.0, cpu_s=1.9, max_rss_mb=300.0, pss_mb=None)
+    d = json.loads(json.dumps(prep.to_dict()))
+    assert d["betas"] == [{"error_rate": 0.3, "gamma": 1.0, "epsilon": 0.0, "beta": 2.5}] and d["origin"] == "cache"
+    assert JobResult.from_dict(d, "p.json") == prep and prep.outcome.covers(((0.3, 1.0, 0.0),))
+    assert not prep.outcome.covers(((0.2, 1.0, 0.0),))
+    run = JobResult("run", "r", "finished", None, RunOutcome(0.1, 3, 0, 1.0, 0.5, {"fly_s": 0.2}, 0.5, None, 4))
+    assert JobResult.from_dict(run.to_dict(), "r.json") == run and run.to_dict()["n_leaves"] == 4
+    failed = JobResult("run", "r", "failed", "boom")
+    assert JobResult.from_dict(failed.to_dict(), "r.json") == failed
+    with pytest.raises(JetxError, match="not a jetx sweep job result"):
+        JobResult.from_dict({"kind": "run"}, "x.json")
+    with pytest.raises(JetxError, match="incomplete sweep job result"):
+        JobResult.from_dict({k: v for k, v in run.to_dict().items() if k != "orr"}, "x.json")
 
 
 # -- a real tiny sweep ---------------------------------------------------------------------------------
@@ -508,6 +550,34 @@ def _fingerprint(run_dir: Path) -> dict:
     return {**content_digest(run_dir), "eval": (ev["orr"], ev["returns_model"]), "config": config}
 
 
+def _check_final_models(out: Path) -> None:
+    """Each results file's final model is its run's last update: the tree itself, the NN's size and digest."""
+    import hashlib
+
+    from jetx.trainer.reward.nn import NNRewardModel
+    from jetx.trainer.reward.tree import RewardTree
+
+    records, skipped, _ = read_results(out / "results")
+    assert skipped == [] and len(records) == 8
+    for rec in records:
+        model = rec.final_model
+        assert model is not None and model.update == rec.episodes
+        with RunStore.open(out / "runs" / rec.name) as store:
+            up = store.update()
+        if rec.model == "nn":
+            assert model.kind == "nn" and model.tree is None
+            assert model.sha256 == hashlib.sha256(up.model_blob).hexdigest()
+            net = NNRewardModel.from_bytes(up.model_blob).net
+            assert model.parameters == sum(p.numel() for p in net.parameters()) > 0
+            sizes = model.layer_sizes
+            assert sizes[0] == len(NNRewardModel.from_bytes(up.model_blob).feature_names) and sizes[-1] == 1
+            assert model.parameters == sum((a + 1) * b for a, b in zip(sizes, sizes[1:]))  # weights + biases
+        else:
+            assert model.kind == "tree" and model.sha256 is None and model.parameters is None
+            tree = RewardTree.from_dict(model.tree)
+            assert tree.to_json() == up.model_json and tree.n_leaves == rec.n_leaves
+
+
 def test_tiny_sweep_killed_resumed_and_identical_on_another_backend(tiny, monkeypatch):
     root, spec = tiny
     names = [p.name for p in load_spec(spec).plans()]
@@ -536,13 +606,13 @@ def test_tiny_sweep_killed_resumed_and_identical_on_another_backend(tiny, monkey
 
     # 2. the same command again finishes only the missing runs, those left part-done first
     part_done = sorted(n for n in names if states[n] == "partial" and run_state(out / "runs" / n, 1)[1] > 0)
-    summary = run_sweep(spec, out, workers=2, quiet=True)
+    summary = run_sweep(spec, out, workers=2)
     assert summary.failed == {}
     assert sorted(summary.executed[:len(part_done)]) == part_done
     assert sorted(summary.skipped) == finished_before
     assert sorted(summary.executed) == sorted(set(names) - set(finished_before))
     assert all(run_state(out / "runs" / n, 1)[0] == "finished" for n in names)
-    again = run_sweep(spec, out, workers=2, quiet=True)
+    again = run_sweep(spec, out, workers=2)
     assert again.executed == [] and len(again.skipped) == 8
 
     # 3. an uninterrupted sweep on another backend (Ray if installed) gives identical runs
@@ -552,7 +622,7 @@ def test_tiny_sweep_killed_resumed_and_identical_on_another_backend(tiny, monkey
     except ImportError:
         backend = None
     fresh = root / ("ray" if backend else "fresh")
-    other = run_sweep(spec, fresh, workers=2, ray=backend, quiet=True)
+    other = run_sweep(spec, fresh, workers=2, ray=backend)
     assert other.failed == {} and sorted(other.executed) == sorted(names) and other.resumed == []
     # equally long runs start seed by seed, so a study stopped part-way has every cell's first repeats
     started_seeds = [int(n.rsplit("-s", 1)[1]) for n in other.executed]
@@ -565,24 +635,25 @@ def test_tiny_sweep_killed_resumed_and_identical_on_another_backend(tiny, monkey
     # 4. every finished run left its results file, and they alone give the same report
     files = sorted(p.name for p in (out / "results").glob("*-s*.json"))
     assert files == sorted(f"{n}.json" for n in names) and (out / "results" / MANIFEST).is_file()
+    _check_final_models(out)
     from jetx.viz.png import png_available
 
     img = root / "img" if png_available() else None  # PNGs need kaleido or Chromium
     from_files = sweep_report(out / "results", out=root / "from-files.html", img=img)
-    assert from_files["skipped"] == []
+    assert from_files.skipped == []
     if img is not None:
         assert sorted(p.name for p in img.glob("*.png")) == sorted(
             f"tiny-fig{k}-{t}.png" for k in (4, 5) for t in ("chase", "follow"))
 
     # 5. the report of the sweep: 2 repeats per cell, the paper beside it
     result = sweep_report(out)
-    assert result["table1"] == from_files["table1"]
-    assert "| repeats, jetx (paper 10) | 2 | 2 | 2 | 2 |" in result["table1"]
-    assert "Follow NN" in result["table1"] and "Chase Tree (0-1)" in result["table1"]
-    html = Path(result["paths"]["html"]).read_text()
+    assert result.table1 == from_files.table1
+    assert "| repeats, jetx (paper 10) | 2 | 2 | 2 | 2 |" in result.table1
+    assert "Follow NN" in result.table1 and "Chase Tree (0-1)" in result.table1
+    html = Path(result.paths["html"]).read_text()
     assert "Figure 4: learning curves" in html and "curves-chase" in html and "curves-follow" in html
     assert "Figure 5: trajectories" in html and "traj-chase" in html
-    lines = Path(result["paths"]["table1_csv"]).read_text().splitlines()
+    lines = Path(result.paths["table1_csv"]).read_text().splitlines()
     assert len(lines) == 5 and all(math.isfinite(float(r.split(",")[4])) for r in lines[1:])
 
     # 6. continued elsewhere (run folders gone, results files kept): a run whose results file records it
@@ -595,7 +666,7 @@ def test_tiny_sweep_killed_resumed_and_identical_on_another_backend(tiny, monkey
         path = moved / "results" / f"{n}.json"
         data = json.loads(path.read_text())
         path.write_text(json.dumps({**data, "commit": "0" * 40 if n == names[1] else clean}))
-    elsewhere = run_sweep(spec, moved, workers=2, quiet=True)
+    elsewhere = run_sweep(spec, moved, workers=2)
     assert elsewhere.failed == {} and elsewhere.executed == [names[1]]
     assert sorted(elsewhere.from_results) == sorted(set(names) - {names[1]})
     closing = format_summary(elsewhere)
@@ -618,7 +689,7 @@ def test_tiny_sweep_with_calibrated_oracle_noise(tiny, capsys):
     with RunStore.open(root / "noisy" / "runs" / "chase-tree-s0") as store:
         assert store.config["train"]["beta"] == 0.0
     result = sweep_report(root / "noisy")
-    assert result["varied"] == ["error_rate"]
+    assert result.varied == ["error_rate"]
 
 
 def test_sweep_varies_query_and_the_study_spec_expands_as_planned():

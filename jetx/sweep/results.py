@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from jetx.errors import JetxError
+from jetx.sweep.jobs import JobResult
 
 RESULT_FORMAT = "jetx.run-result"
 RESULT_VERSION = 1
@@ -184,12 +185,14 @@ class RunRecord:
         return cls(path=path, final_model=final, **{n: d[n] for n in names})
 
 
-def _read_sweep_result(run_dir: Path, result_file: str) -> dict[str, Any]:
+def _read_job_result(run_dir: Path, result_file: str) -> JobResult:
+    """The sweep job's result beside a run's store, or, where there is none (a run made outside a sweep),
+    one of status 'unknown' without numbers."""
+    path = run_dir / result_file
     try:
-        data = json.loads((run_dir / result_file).read_text())
-        return data if isinstance(data, dict) else {}
-    except (OSError, json.JSONDecodeError):
-        return {}
+        return JobResult.from_dict(json.loads(path.read_text()), str(path))
+    except (OSError, json.JSONDecodeError, JetxError):
+        return JobResult("run", run_dir.name, "unknown")
 
 
 def _columns(rows: list[dict[str, Any]]) -> dict[str, list[Any]]:
@@ -225,14 +228,14 @@ def read_run(run_dir: Path, eval_rollouts: int | None = None, result_file: str =
         settings["error_rate"] = sweep_meta["error_rate"]
     else:  # no target rate given: only a noiseless oracle has a known error rate
         settings["error_rate"] = 0.0 if cfg.beta == 0 and cfg.epsilon == 0 else None
-    res = _read_sweep_result(run_dir, result_file)
+    res = _read_job_result(run_dir, result_file)
     return RunRecord(
         name=run_dir.name, path=str(run_dir), task=cfg.task, model=cfg.model, seed=cfg.seed,
         settings=settings, status=status, episodes_done=done, episodes=cfg.episodes,
         orr=None if ev is None else ev.get("orr"), eval_rollouts=None if ev is None else ev.get("rollouts"),
         rank_corr=last.get("eval_kendall"), reward_corr=last.get("eval_pearson"), n_leaves=last.get("n_leaves"),
-        loss_01=last.get("loss_01"), wall_s=res.get("wall_s"), cpu_s=res.get("cpu_s"),
-        max_rss_mb=res.get("max_rss_mb"), error=res.get("error") if res.get("status") == "failed" else None,
+        loss_01=last.get("loss_01"), wall_s=res.wall_s, cpu_s=res.cpu_s,
+        max_rss_mb=res.max_rss_mb, error=res.error if res.status == "failed" else None,
         commit=commit, config=cfg.to_dict(), metrics=_columns(rows), evaluation=ev, final_model=model,
     )
 

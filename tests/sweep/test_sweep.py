@@ -30,7 +30,7 @@ from jetx.sweep import aggregate as agg
 from jetx.sweep.folder import MANIFEST, MANIFEST_FORMAT, MANIFEST_VERSION, run_state
 from jetx.sweep.jobs import JobResult, RunJob
 from jetx.sweep.report import curves_figure, sweep_report
-from jetx.sweep.results import FinalModel, RunRecord, read_results, read_run, write_result
+from jetx.sweep.results import RunRecord, read_results, read_run, write_result
 from jetx.sweep.runner import RunsPlanned, run_sweep
 from jetx.sweep.spec import load_spec, parse_spec
 from jetx.sweep.worker import calibrate_error_rate, eval_returns
@@ -574,8 +574,8 @@ def _check_final_models(out: Path) -> None:
             assert model.parameters == sum((a + 1) * b for a, b in zip(sizes, sizes[1:]))  # weights + biases
         else:
             assert model.kind == "tree" and model.sha256 is None and model.parameters is None
-            tree = RewardTree.from_dict(model.tree)
-            assert tree.to_json() == up.model_json and tree.n_leaves == rec.n_leaves
+            assert model.tree == json.loads(up.model_json)  # the stored tree JSON, whole
+            assert RewardTree.from_dict(model.tree).n_leaves == rec.n_leaves
 
 
 def test_tiny_sweep_killed_resumed_and_identical_on_another_backend(tiny, monkeypatch):

@@ -361,9 +361,9 @@ def view_cmd(
     leaf: Optional[int] = typer.Option(None, "--leaf", help="Start with only the trajectories visiting this leaf."),
 ) -> None:
     """Serve a 3D web viewer of the run's flights, coloured by leaf or return, until Ctrl-C."""
-    from jetx.viz.scene.viewer import serve
+    from jetx.commands.view import view_command
 
-    serve(run, update=update, host=host, port=port, traj=traj, leaf=leaf, out=typer.echo)
+    view_command(run, update, host, port, traj, leaf)
 
 
 @app.command("replay")
@@ -379,16 +379,9 @@ def replay_cmd(
     ref_alt: Optional[float] = typer.Option(None, "--ref-alt", help="Tacview: ground altitude there, m (default 0)."),
 ) -> None:
     """Write trajectories as a Rerun recording (.rrd, or --spawn) or a Tacview flight file (.acmi)."""
-    from jetx.viz.scene.acmi import Reference
-    from jetx.viz.scene.replay import replay
+    from jetx.commands.view import replay_command
 
-    ref = None
-    if ref_lat is not None or ref_lon is not None or ref_alt is not None:
-        d = Reference()
-        ref = Reference(d.lat if ref_lat is None else ref_lat, d.lon if ref_lon is None else ref_lon,
-                        d.alt if ref_alt is None else ref_alt)
-    path = replay(run, traj, out=out, spawn=spawn, update=update, ref=ref, rate_hz=rate)
-    typer.echo(f"wrote {path}" if path is not None else "sent to the Rerun viewer")
+    replay_command(run, traj, out, spawn, update, rate, ref_lat, ref_lon, ref_alt)
 
 
 # --- sweeps ---------------------------------------------------------------------------------------
@@ -462,10 +455,9 @@ def label_cmd(
                               "random (the queue's own order), disagreement, structure or mixed (docs/query.md)."),
 ) -> None:
     """Label pairs of flights in the browser: 3D playback side by side or overlaid, answers saved at once."""
-    from jetx.label.session import serve_labels
+    from jetx.commands.label import label_command
 
-    serve_labels(run, annotator, host=host, port=port, mode=queue, budget=budget,
-                 require_token=True if require_token else None, query=query)
+    label_command(run, annotator, host, port, queue, budget, True if require_token else None, query)
 
 
 @app.command("experts")

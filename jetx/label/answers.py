@@ -41,11 +41,6 @@ ANSWER_PREFIX = "label/answer/"
 CLAIM_PREFIX = "label/claimed/"
 
 
-def is_human(annotator: str) -> bool:
-    """Whether a stored annotator name is a person's (not a simulated oracle's)."""
-    return not annotator.startswith("oracle")
-
-
 # -- the loop's pending episode --------------------------------------------------------------------
 
 
@@ -379,8 +374,3 @@ def undo_last(store: RunStore, annotator: str) -> Recorded:
         p = float(art[1]["p"]) if art is not None else float("nan")
         store.delete_artifact(ref)
         return Recorded("staged", ref, a, b, p, int(episode))
-
-
-def annotators_in(store: RunStore) -> list[str]:
-    """Annotator names with at least one preference, in order of first appearance."""
-    return list(dict.fromkeys(store.preferences().annotator))

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from typing import Callable
 from urllib.parse import parse_qs, quote, urlsplit
 
+from jetx.web.net import http_url
 from jetx.web.proxy import Decision, GuardedProxy, html_page, http_response
 
 PREFIX = "/l/"
@@ -76,10 +77,8 @@ class TokenProxy(GuardedProxy):
 
     def entry_url(self, route: Route, host: str | None = None) -> str:
         """The URL to give the annotator of `route`."""
-        h = host or self.host
-        h = f"[{h}]" if ":" in h else h
         param = "token" if self.require_token else "annotator"
-        return f"http://{h}:{self.port}/?{param}={quote(route.key)}"
+        return http_url(host or self.host, self.port, f"/?{param}={quote(route.key)}")
 
     def decide(self, target: str) -> Decision:
         """Route one request target (path and query)."""
@@ -117,9 +116,6 @@ class TokenProxy(GuardedProxy):
     def _redirect(self, route: Route) -> Decision:
         loc = f"{PREFIX}{quote(route.key)}/"
         return Decision(response=http_response(303, "See Other", "", (("Location", loc),)))
-
-    def _refuse(self, why: str) -> Decision:
-        return self.refuse(why)
 
     def _page(self, head: str, text: str) -> str:
         return html_page(self.title, head, text)

@@ -164,20 +164,10 @@ def build_queue(
         raise ValueError(f"budget must be >= 0, got {budget}")
     valid = {int(i) for i in traj_ids}
     mine = answered_by(answers, annotator)
-    taken = set(mine)
-    training: list[Pair] = []
-    for req in sorted(requests, key=lambda r: (r.episode, r.b)):
-        k = pair_key(req.a, req.b)
-        if k in taken:
-            continue
-        taken.add(k)
-        a, b = presented(req.a, req.b, seed)
-        training.append(Pair(a, b, "training", int(req.episode)))
-
-    others_first: list[tuple[int, int]] = []
-    for a, b, who in answers:
-        if who != annotator and int(a) in valid and int(b) in valid:
-            others_first.append((int(a), int(b)))
+    taken = set(mine)  # pairs already placed in the queue or answered: never offered (again)
+    training = _training_pairs(requests, taken, seed)
+    others_first = [(int(a), int(b)) for a, b, who in answers
+                    if who != annotator and int(a) in valid and int(b) in valid]
     if query != "random":
         if query_data is None:
             raise ValueError(f"query strategy {query!r} needs query_data")
@@ -196,6 +186,31 @@ def build_queue(
         candidates = [(p, "all") for p in others_first] + [(p, "all") for p in all_pairs(traj_ids, seed)]
 
     later = [pair_key(a, b) for a, b in deferred]
+    rest = _untaken_pairs(candidates, taken, later, seed)
+    if budget is not None:
+        rest = rest[: max(0, int(budget) - len(mine))]
+    # a skipped training pair goes behind the other training pairs, never behind the rest: the loop needs it
+    training.sort(key=lambda p: later.index(p.key) + 1 if p.key in later else 0)
+    return training + rest
+
+
+def _training_pairs(requests: Sequence[Request], taken: set[tuple[int, int]], seed: int) -> list[Pair]:
+    """The loop's open requests not yet taken, oldest episode first, as shown (adds them to `taken`)."""
+    training: list[Pair] = []
+    for req in sorted(requests, key=lambda r: (r.episode, r.b)):
+        k = pair_key(req.a, req.b)
+        if k in taken:
+            continue
+        taken.add(k)
+        a, b = presented(req.a, req.b, seed)
+        training.append(Pair(a, b, "training", int(req.episode)))
+    return training
+
+
+def _untaken_pairs(candidates: Sequence[tuple[tuple[int, int], str]], taken: set[tuple[int, int]],
+                   later: Sequence[tuple[int, int]], seed: int) -> list[Pair]:
+    """The candidates (pair, source) not yet taken, each once and as shown, the skipped ones (`later`, in
+    skip order) at the end (adds them to `taken`)."""
     later_set = set(later)
     rest: list[Pair] = []
     parked: dict[tuple[int, int], Pair] = {}
@@ -210,9 +225,4 @@ def build_queue(
             parked[k] = pair
         else:
             rest.append(pair)
-    rest += [parked[k] for k in dict.fromkeys(later) if k in parked]
-    if budget is not None:
-        rest = rest[: max(0, int(budget) - len(mine))]
-    # a skipped training pair goes behind the other training pairs, never behind the rest: the loop needs it
-    training.sort(key=lambda p: later.index(p.key) + 1 if p.key in later_set else 0)
-    return training + rest
+    return rest + [parked[k] for k in dict.fromkeys(later) if k in parked]

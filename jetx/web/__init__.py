@@ -1,5 +1,6 @@
 """The web layer shared by `jetx view` and `jetx label`: who may talk to their browser pages.
 
+* `jetx.web.net`: the one loopback rule (`is_loopback`), the free-port check and the URLs printed;
 * `jetx.web.guard`: the same-origin rules (pure): a request's `Host` must name the address it reached,
   its `Origin`, when present, must be this server's own;
 * `jetx.web.frames`: websocket frames from the browser, read one message at a time, and the check that

@@ -4,10 +4,10 @@ viser binds a TCP port of its own, which every local user and every web page in 
 connect to, bypassing the checks of `jetx.web.proxy.GuardedProxy`. So the backend listens instead on a
 Unix socket inside a folder made with mode 0700 (`tempfile.mkdtemp`): browsers cannot open Unix sockets
 and other users cannot enter the folder. viser (1.1) hands its ``host`` to
-``websockets.asyncio.server.serve``; `private_viser_server` passes a ``unix:PATH`` host, which
+``websockets.asyncio.server.serve``; `PrivateViser` passes a ``unix:PATH`` host, which
 `_UnixAwareServe` (installed once, a subclass of websockets' ``serve`` that changes nothing for any
 other host) turns into a Unix-socket server. If a viser release stops passing ``host`` that way, the
-socket never appears and `private_viser_server` raises instead of serving on an open port.
+socket never appears and `PrivateViser` raises instead of serving on an open port.
 
 The backend's event loop also gets an exception handler (set where ``serve`` is made, inside that loop),
 so a browser message that viser accepts but cannot apply (a GUI value of the wrong type, say) costs one

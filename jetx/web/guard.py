@@ -20,7 +20,7 @@ import socket
 from dataclasses import dataclass
 from urllib.parse import urlsplit
 
-WILDCARD_HOSTS = ("0.0.0.0", "::", "")
+from jetx.web.net import WILDCARD_HOSTS, is_loopback
 
 
 def normalise_host(name: str) -> str:
@@ -64,13 +64,6 @@ def split_host_port(value: str, default_port: int) -> tuple[str, int] | None:
     return normalise_host(name), port
 
 
-def _is_loopback_ip(name: str) -> bool:
-    try:
-        return ipaddress.ip_address(name).is_loopback
-    except ValueError:
-        return False
-
-
 @dataclass(frozen=True)
 class Site:
     """Where a server listens: the ``--host`` it was given and the port it got."""
@@ -88,7 +81,7 @@ class Site:
                     names.add(normalise_host(name))
         else:
             names.add(bound)
-        if _is_loopback_ip(normalise_host(local_ip)):
+        if is_loopback(normalise_host(local_ip)):  # an IP literal: never resolved
             names.add("localhost")
         return names
 

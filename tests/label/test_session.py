@@ -15,7 +15,8 @@ import pytest
 from jetx.cli import main
 from jetx.label.proxy import Route, TokenProxy
 from jetx.label.queue import pair_key
-from jetx.label.session import LAYOUTS, LabelSession, pair_layout, strip_data, strip_series, traj_view
+from jetx.label.pair_view import LAYOUTS, pair_layout, strip_data, strip_series, traj_view
+from jetx.label.session import LabelSession
 from jetx.trainer.loop.store import RunStore
 from jetx.viz.scene.sample_run import make_sample_run
 
@@ -93,8 +94,8 @@ def test_answers_skip_undo_and_restart_from_python(sample_run, tmp_path):
         app.undo()  # the last answer ("same") is withdrawn and its pair comes back first
         assert app.current.key == pair_key(seen[-1][0], seen[-1][1]) and app.answered == 2
         app.answer("same")
-        assert "answered **3** / 10" in app._progress_md.content  # 5 trajectories: 10 pairs in all
-        assert app.current.key != skipped.key and app._queue[-1].key == skipped.key  # skipped: at the back
+        assert "answered **3** / 10" in app.queue.progress()[1]  # 5 trajectories: 10 pairs in all
+        assert app.current.key != skipped.key and app.queue.pairs[-1].key == skipped.key  # skipped: at the back
     con = sqlite3.connect(run / "run.sqlite")
     got = con.execute("SELECT a, b, p, annotator, episode FROM preferences ORDER BY id").fetchall()
     times = [r[0] for r in con.execute("SELECT time_spent_s FROM preferences")]
@@ -117,7 +118,7 @@ def test_an_active_query_fills_the_queue_after_each_answer(tmp_path, capsys):
         for choice in ("A", "B", "A", "A", "B", "A"):
             pair = app.current
             assert pair.source == "query" and pair.key not in answered
-            assert 1 <= len(app._queue) <= 5  # the strategy's next batch, recomputed after every answer
+            assert 1 <= len(app.queue.pairs) <= 5  # the strategy's next batch, recomputed after every answer
             answered.append(pair.key)
             app.answer(choice)
     with RunStore.open(run) as store:

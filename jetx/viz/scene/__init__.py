@@ -5,7 +5,8 @@
 * `geometry`: poses and interpolated paths of both jets from the stored states; `paths`: the web
   viewer's scene content (coloured path segments, extent, camera poses); `mesh`: the shipped low-poly
   jet mesh; `glb`: a small glTF writer for coloured line segments;
-* `playback`: the playback clock and camera mover shared by the viewer and labelling sessions;
+* `playback`: `Playback`, the clock, playback controls and camera modes shared by the viewer and the
+  labelling pages, with their one locking rule; `ground`: the ground under a scene;
   `step_text`: the per-timestep text (leaf rule, rewards) the views show;
 * `viewer`: the viser web viewer (`jetx view`); `replay`: `jetx replay` to Rerun (`rerun_export`) or
   Tacview (`acmi`) files;

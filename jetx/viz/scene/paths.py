@@ -192,12 +192,6 @@ class PathCache:
         )
 
 
-def build_batch(trajs: Sequence[TrajView], mode: str, ranges: dict[str, tuple[float, float]],
-                with_rj: bool = True) -> PathBatch:
-    """One PathBatch for `trajs` coloured by `mode`, without keeping a cache."""
-    return PathCache().batch(trajs, mode, ranges, with_rj)
-
-
 @dataclass(frozen=True)
 class Extent:
     """Axis-aligned bounds of the scene content, scene units."""

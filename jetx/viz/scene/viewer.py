@@ -14,44 +14,32 @@ host prints a warning, since the viewer has no authentication), which refuses re
 itself listens on a private Unix socket (`jetx.web.backend`). The run is read once, read-only, and never
 written.
 
-Concurrency: viser runs GUI callbacks on its own threads and playback runs on one more, so every change
-of viewer state happens under one re-entrant lock.
+Concurrency: viser runs GUI callbacks on its own threads and playback runs on one more; the page follows
+the locking rule of `jetx.viz.scene.playback` (one re-entrant lock, `Playback.lock`, for all its state).
 """
 
 from __future__ import annotations
 
-import ipaddress
 import math
-import signal
-import socket
-import sys
-import threading
-import time
 from html import escape as html_escape
-from pathlib import Path
-from types import FrameType
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
 from jetx.errors import JetxError
 from jetx.viz.colors import leaf_reward_text
 from jetx.viz.scene.glb import line_segments_glb, srgb_to_linear
-from jetx.viz.scene.mesh import JET_LENGTH_M, jet_mesh
+from jetx.viz.scene.ground import add_ground
+from jetx.viz.scene.mesh import jet_mesh
 from jetx.viz.colors import hex_color, leaf_color, return_colors
-from jetx.viz.scene.playback import SLIDER_HZ, advance, move_camera, playback_frames
+from jetx.viz.scene.playback import DEFAULT_FPS, Playback, Pose
 from jetx.viz.scene.paths import (
     COLOR_MODES,
-    RUNWAY_LENGTH_M,
-    RUNWAY_THRESHOLD_Y_M,
-    RUNWAY_WIDTH_M,
     SCENE_UNIT_M,
     RJ_SAMPLES_PER_STEP,
     SELECTED_SAMPLES_PER_STEP,
     PathCache,
-    chase_camera,
     extent,
-    grid_segments,
     overview_camera,
     return_ranges,
     segments,
@@ -59,13 +47,12 @@ from jetx.viz.scene.paths import (
     to_scene,
     top_camera,
 )
-from jetx.viz.scene.run_view import RunView, TrajView, load_run_view
+from jetx.viz.scene.run_view import RunView, TrajView
 from jetx.viz.scene.step_text import TrajText, fmt_reward
-from jetx.web.backend import PrivateViser, log_callback_error
+from jetx.web.backend import PrivateViser
+from jetx.web.net import check_port_free, local_url
 from jetx.web.proxy import GuardedProxy
 
-DEFAULT_FPS = 30.0  # playback updates per second sent to the browser (viser renders on demand)
-SPEEDS = ("0.25x", "0.5x", "1x", "2x", "4x")
 CAMERA_MODES = ("Chase", "Top", "Free")
 EJ_RGB = (30, 90, 200)
 RJ_RGB = (200, 50, 40)
@@ -73,82 +60,12 @@ NO_TRAJ = "(none shown)"
 ANY_LEAF = "any"
 
 
-def is_loopback(host: str) -> bool:
-    """Whether `host` names only this machine (127.0.0.0/8, ::1 or 'localhost')."""
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        try:
-            infos = socket.getaddrinfo(host, None)
-        except socket.gaierror:
-            return False
-        return all(ipaddress.ip_address(i[4][0]).is_loopback for i in infos)
-
-
-def check_port_free(host: str, port: int) -> None:
-    """JetxError (one line) if `host:port` cannot be listened on (port 0, any free port: if `host` cannot).
-
-    Tried before the pages are built, so a busy port or an unknown host fails at once.
-    """
-    if not 0 <= port <= 65535:
-        raise JetxError(f"--port {port} is outside 0..65535")
-    try:
-        infos = socket.getaddrinfo(host or None, port, type=socket.SOCK_STREAM)
-    except (socket.gaierror, UnicodeError) as exc:
-        why = getattr(exc, "strerror", None) or str(exc)
-        raise JetxError(f"cannot listen on {host}:{port}: unknown host ({why})") from None
-    family, _, _, _, addr = infos[0]
-    with socket.socket(family, socket.SOCK_STREAM) as s:
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server will
-        try:
-            s.bind(addr)
-        except OSError as exc:
-            why = "already in use" if exc.errno == 98 else exc.strerror
-            raise JetxError(f"cannot listen on {host}:{port}: {why} (pick another --port)") from None
-
-
-def add_ground(scene: Any, ext: Any, task: str, runway_shifts: tuple[tuple[float, float], ...] = ((0.0, 0.0),),
-               name: str = "/ground") -> float:
-    """Draw the ground under extent `ext` (scene units): grid, 1 km scale bar, north arrow, and for Land a
-    runway at each of `runway_shifts` (scene-unit x, y offsets of the state frame's origin); returns the
-    grid width in km. Shared with the labelling session (`jetx.label.session`), which shows two flights.
-    """
-    # The ground: 1 km grid lines as native GL lines (viser's shader grid costs a full-screen pass).
-    gseg, gcol, width, (cx, cy) = grid_segments(ext)
-    scene.add_glb(f"{name}/grid", line_segments_glb(gseg, gcol), cast_shadow=False, receive_shadow=False)
-    # Scale bar (1 km, east) and north arrow (1 km) just south-west of the flights.
-    x0, y0 = math.floor(float(ext.lo[0])) - 0.5, math.floor(float(ext.lo[1])) - 0.5
-    bar = np.array([[[x0, y0, 0.0], [x0 + 1.0, y0, 0.0]], [[x0, y0, 0.0], [x0, y0 + 1.0, 0.0]]], np.float32)
-    scene.add_line_segments(f"{name}/scale", bar, (20, 20, 20), thickness=3.0, thickness_units="screen")
-    scene.add_label(f"{name}/scale/km", "1 km", position=(x0 + 0.5, y0 - 0.15, 0.0), font_screen_scale=0.9)
-    scene.add_label(f"{name}/scale/north", "N", position=(x0, y0 + 1.15, 0.0), font_screen_scale=0.9)
-    if task == "land":
-        length, wid = RUNWAY_LENGTH_M / SCENE_UNIT_M, RUNWAY_WIDTH_M / SCENE_UNIT_M
-        yc = (RUNWAY_THRESHOLD_Y_M + 0.5 * RUNWAY_LENGTH_M) / SCENE_UNIT_M
-        dashes = np.array([[[0.0, y, 0.0025], [0.0, y + 0.03, 0.0025]]
-                           for y in np.arange(RUNWAY_THRESHOLD_Y_M / SCENE_UNIT_M + 0.05,
-                                              (RUNWAY_THRESHOLD_Y_M + RUNWAY_LENGTH_M) / SCENE_UNIT_M - 0.05,
-                                              0.06)], np.float32)
-        for k, (dx, dy) in enumerate(runway_shifts):
-            tag = "" if k == 0 else f"_{k}"
-            scene.add_box(f"{name}/runway{tag}", color=(60, 60, 64), dimensions=(wid, length, 0.002),
-                          position=(dx, yc + dy, 0.001), cast_shadow=False)
-            shifted = dashes + np.array([dx, dy, 0.0], np.float32)
-            scene.add_line_segments(f"{name}/runway_centreline{tag}", shifted, (245, 245, 245), thickness=1.5,
-                                    thickness_units="screen")
-            scene.add_label(f"{name}/runway_label{tag}", "runway (touchdown = RJ)", position=(dx + 0.08, dy, 0.0),
-                            font_screen_scale=0.8)
-    return width
-
-
 def _md_escape(text: str) -> str:
     return text.replace("|", "\\|").replace("*", "\\*").replace("_", "\\_")
 
 
 class Viewer:
-    """A running viewer of one run. Create it, read `url`, call `stop()` (or use `serve`).
+    """A running viewer of one run. Create it, read `url`, call `stop()` (`jetx view` serves it until Ctrl-C).
 
     Args:
         run: the loaded run (`jetx.viz.scene.run_view.load_run_view`).
@@ -170,28 +87,25 @@ class Viewer:
         check_port_free(host, port)
         self.run = run
         self.host = host
-        self._lock = threading.RLock()
-        self._stop = threading.Event()
         self._ranges = return_ranges(run)
         self._paths = PathCache()
         self._mode = "leaf" if run.n_leaves else "oracle return"
         self._shown: list[TrajView] = list(run.trajectories)
         self._selected: TrajView | None = None
         self._text: TrajText | None = None
-        self._t = 0.0
         self._step = -1
-        self._playing = False
-        self._slider_echo = False
-        self._speed = 1.0
-        self._size = 10.0
-        self.fps = float(fps)  # playback update rate; viser renders on demand, so this caps the frame rate
-        self._cam_mode: dict[int, str] = {}
         self._ext = extent(run.trajectories, include_runway=run.task == "land")
         self.n_path_segments = 0
-        self.frames_sent = 0  # playback ticks that moved the jets (the benchmark reads it)
 
         self._backend = PrivateViser(f"jetx: {run.run_dir.name}", name="jetx view")
         self.server = self._backend.server
+        # fps: playback update rate; viser renders on demand, so this caps the frame rate
+        self.playback = Playback(self.server, "jetx view", "jetx-view-playback", fps,
+                                 duration=lambda: None if self._selected is None else float(self._selected.length),
+                                 pose=self._pose, on_time=self._on_time, preset=self._camera_preset,
+                                 chased=lambda mode: (self._selected, np.zeros(3))
+                                 if mode == "Chase" and self._selected is not None else None)
+        self._lock = self.playback.lock
         try:
             self._proxy = GuardedProxy(host, port, backend=self._backend.socket_path, title="jetx view",
                                        name="jetx view")
@@ -205,31 +119,41 @@ class Viewer:
                 best = max(self._shown, key=lambda t: (t.oracle_return, -t.id))
                 first = best
             self._select(first.id)
-            self.server.on_client_connect(self._on_connect)
-            self.server.on_client_disconnect(self._on_disconnect)
+            self.server.on_client_connect(self.playback.on_connect)
+            self.server.on_client_disconnect(self.playback.on_disconnect)
         except BaseException:
             if hasattr(self, "_proxy"):
                 self._proxy.stop()
             self._backend.stop()
             raise
-        self._thread = threading.Thread(target=self._playback_loop, name="jetx-view-playback", daemon=True)
-        self._thread.start()
+        self.playback.start()
 
     # -- lifecycle -----------------------------------------------------------------------------------
 
     @property
     def url(self) -> str:
         """The address to open in a browser (on this machine for a wildcard host such as 0.0.0.0)."""
-        host = {"0.0.0.0": "127.0.0.1", "::": "::1", "": "127.0.0.1"}.get(self.host, self.host)
-        host = f"[{host}]" if ":" in host else host
-        return f"http://{host}:{self.port}"
+        return local_url(self.host, self.port)
+
+    @property
+    def fps(self) -> float:
+        """Playback updates sent per second (settable)."""
+        return self.playback.fps
+
+    @fps.setter
+    def fps(self, value: float) -> None:
+        self.playback.fps = float(value)
+
+    @property
+    def frames_sent(self) -> int:
+        """Playback frames that moved the jets (the benchmark reads it)."""
+        return self.playback.frames_sent
 
     def stop(self) -> None:
         """Stop playback and the server; returns when both threads have ended."""
-        if self._stop.is_set():
+        if self.playback.stop_event.is_set():
             return
-        self._stop.set()
-        self._thread.join(timeout=5.0)
+        self.playback.stop()
         self._proxy.stop()
         self._backend.stop()
 
@@ -251,14 +175,15 @@ class Viewer:
         mesh = jet_mesh()
         verts = mesh.vertices / SCENE_UNIT_M
         self._ej = scene.add_mesh_simple("/jets/ej", verts, mesh.faces, color=EJ_RGB, flat_shading=True,
-                                         scale=self._size, cast_shadow=False, receive_shadow=False)
+                                         scale=self.playback.size, cast_shadow=False, receive_shadow=False)
         self._rj = scene.add_mesh_simple("/jets/rj", verts, mesh.faces, color=RJ_RGB, flat_shading=True,
-                                         scale=self._size, cast_shadow=False, receive_shadow=False)
+                                         scale=self.playback.size, cast_shadow=False, receive_shadow=False)
         # Labels sit above and beside the jets so they do not hide them.
         scene.add_label("/jets/ej/label", "EJ", position=(0.0, 0.0, 0.004), anchor="bottom-left",
                         font_screen_scale=0.8)
         scene.add_label("/jets/rj/label", "RJ", position=(0.0, 0.0, 0.004), anchor="bottom-left",
                         font_screen_scale=0.8)
+        self.playback.jets = [self._ej, self._rj]
         self._all_paths: Any = None
         self._sel_ej: Any = None
         self._sel_rj: Any = None
@@ -325,7 +250,7 @@ class Viewer:
             self._legend = gui.add_html("")
             self._rj_cb = gui.add_checkbox("RJ paths", True)
             self._only_sel_cb = gui.add_checkbox("Only chosen", False)
-            self._size_sl = gui.add_slider("Jet size (x life)", min=1.0, max=40.0, step=1.0, initial_value=self._size)
+            self.playback.add_size_slider(gui)
         with gui.add_folder("Filters"):
             leaves = [ANY_LEAF] + [str(i) for i in range(1, run.n_leaves + 1)]
             self._leaf_dd = gui.add_dropdown("Visits leaf", leaves, initial_value=ANY_LEAF,
@@ -340,46 +265,26 @@ class Viewer:
             self._count_md = gui.add_markdown("")
         with gui.add_folder("Playback"):
             self._traj_dd = gui.add_dropdown("Trajectory", [NO_TRAJ])
-            self._time_sl = gui.add_slider("Time (s)", min=0.0, max=1.0, step=0.05, initial_value=0.0)
-            self._play_btn = gui.add_button("Play")
-            self._speed_dd = gui.add_dropdown("Speed", SPEEDS, initial_value="1x")
-            self._loop_cb = gui.add_checkbox("Loop", True)
+            self.playback.add_controls(gui)
         with gui.add_folder("Now"):
             self._now_md = gui.add_markdown("")
         with gui.add_folder("Story", expand_by_default=False):
             self._story_md = gui.add_markdown("")
         with gui.add_folder("Camera"):
-            self._cam_bg = gui.add_button_group("View", CAMERA_MODES)
+            self.playback.add_camera_buttons(gui, "View", CAMERA_MODES)
             self._cam_md = gui.add_markdown("free camera: drag to orbit, scroll to zoom")
 
-        self._color_dd.on_update(self._guarded(self._on_color))
-        self._rj_cb.on_update(self._guarded(lambda _: self._refresh_paths()))
-        self._only_sel_cb.on_update(self._guarded(lambda _: self._refresh_paths()))
-        self._size_sl.on_update(self._guarded(self._on_size))
-        self._leaf_dd.on_update(self._guarded(lambda _: self._apply_filters()))
-        self._ret_kind.on_update(self._guarded(self._on_return_kind))
-        self._ret_sl.on_update(self._guarded(lambda _: self._apply_filters()))
-        self._ep_sl.on_update(self._guarded(lambda _: self._apply_filters()))
-        self._traj_dd.on_update(self._guarded(self._on_traj))
-        self._time_sl.on_update(self._guarded(self._on_slider))
-        self._play_btn.on_click(self._guarded(lambda _: self.toggle_play()))
-        self._speed_dd.on_update(self._guarded(self._on_speed))
-        self._cam_bg.on_click(self._guarded(self._on_camera))
+        g = self.playback.guarded
+        self._color_dd.on_update(g(self._on_color))
+        self._rj_cb.on_update(g(lambda _: self._refresh_paths()))
+        self._only_sel_cb.on_update(g(lambda _: self._refresh_paths()))
+        self._leaf_dd.on_update(g(lambda _: self._apply_filters()))
+        self._ret_kind.on_update(g(self._on_return_kind))
+        self._ret_sl.on_update(g(lambda _: self._apply_filters()))
+        self._ep_sl.on_update(g(lambda _: self._apply_filters()))
+        self._traj_dd.on_update(g(self._on_traj))
         self._update_legend()
         self._apply_filters()
-
-    def _guarded(self, fn: Callable[[Any], None]) -> Callable[[Any], None]:
-        """Run a GUI callback under the viewer lock (callbacks arrive on viser's worker threads); a browser
-        event the viewer cannot apply costs one log line."""
-
-        def run(event: Any) -> None:
-            with self._lock:
-                try:
-                    fn(event)
-                except Exception as exc:
-                    log_callback_error("jetx view", exc)
-
-        return run
 
     def _return_slider_args(self, kind: str) -> tuple[float, float, float, tuple[float, float]]:
         lo, hi = self._ranges[kind]
@@ -429,15 +334,6 @@ class Viewer:
         self._refresh_paths()
         self._refresh_selected_paths()
 
-    def _on_size(self, _: Any) -> None:
-        self._size = float(self._size_sl.value)
-        self._ej.scale = self._size
-        self._rj.scale = self._size
-        self._update_cameras()
-
-    def _on_speed(self, _: Any) -> None:
-        self._speed = float(self._speed_dd.value.rstrip("x"))
-
     # -- filters and selection -----------------------------------------------------------------------
 
     def filters(self) -> dict[str, Any]:
@@ -464,12 +360,13 @@ class Viewer:
     def time(self) -> float:
         """Playback time in seconds."""
         with self._lock:
-            return self._t
+            return self.playback.t
 
     @property
     def playing(self) -> bool:
+        """Whether playback runs."""
         with self._lock:
-            return self._playing
+            return self.playback.playing
 
     def _apply_filters(self) -> None:
         self._shown = self.run.select(**self.filters())
@@ -505,8 +402,7 @@ class Viewer:
             self._select(self.run.traj(traj_id).id)
 
     def _select(self, traj_id: int | None) -> None:
-        self._playing = False
-        self._play_btn.label = "Play"
+        self.playback.set_playing(False)
         if traj_id is None:
             self._selected, self._text = None, None
             self._ej.visible = self._rj.visible = False
@@ -521,45 +417,34 @@ class Viewer:
         if label not in self._traj_dd.options:
             self._traj_dd.options = tuple(self._traj_dd.options) + (label,)
         self._traj_dd.value = label
-        self._time_sl.max = float(max(t.length, 1))
         self._ej.visible = self._rj.visible = True
         self._refresh_selected_paths()
         self._step = -1
-        self._set_time(0.0)
-        self._push_slider(0.0)
+        self.playback.load(playing=False)
 
     # -- playback ------------------------------------------------------------------------------------
 
     def toggle_play(self) -> None:
         """Play or pause (from the end, play restarts at 0)."""
         with self._lock:
-            if self._selected is None:
-                return
-            self._playing = not self._playing
-            if self._playing and self._t >= self._selected.length - 1e-9:
-                self._set_time(0.0)
-                self._push_slider(0.0)
-            self._play_btn.label = "Pause" if self._playing else "Play"
+            self.playback.toggle()
 
     def set_time(self, t: float) -> None:
         """Move playback to t seconds (clamped to the chosen trajectory)."""
         with self._lock:
-            self._set_time(float(t))
-            self._push_slider(self._t)
+            self.playback.set_time(float(t))
 
-    def _set_time(self, t: float) -> None:
+    def _pose(self, t: float) -> None:
         traj = self._selected
-        if traj is None:
-            return
-        t = float(np.clip(t, 0.0, traj.length))
-        self._t = t
-        with self.server.atomic():
+        if traj is not None:
             for handle, track in ((self._ej, traj.ej), (self._rj, traj.rj)):
                 handle.position = tuple(to_scene(track.position(t)).tolist())
                 handle.wxyz = tuple(track.quaternion(t).tolist())
-            self._update_cameras()
-        step = traj.step_at(t)
-        if step != self._step:
+
+    def _on_time(self, t: float) -> None:
+        traj = self._selected
+        step = -1 if traj is None else traj.step_at(t)
+        if traj is not None and step != self._step:
             self._step = step
             self._update_now(step)
 
@@ -586,106 +471,12 @@ class Viewer:
         else:
             self._story_md.content = "no reward tree: no story"
 
-    def _playback_loop(self) -> None:
-        last_slider = 0.0
-        for now, dt in playback_frames(self._stop, self._lock, lambda: self.fps):
-            traj = self._selected
-            if not self._playing or traj is None:
-                continue
-            t, self._playing = advance(self._t, dt, self._speed, traj.length, self._loop_cb.value)
-            if not self._playing:
-                self._play_btn.label = "Play"
-            self._set_time(t)
-            self.frames_sent += 1
-            if now - last_slider >= 1.0 / SLIDER_HZ or not self._playing:
-                last_slider = now
-                self._push_slider(t)
-
-    def _push_slider(self, t: float) -> None:
-        """Show t on the time slider without re-running `_set_time` through its callback."""
-        self._slider_echo = True
-        try:
-            self._time_sl.value = round(t, 2)
-        finally:
-            self._slider_echo = False
-
-    def _on_slider(self, _: Any) -> None:
-        if not self._slider_echo:
-            self._set_time(float(self._time_sl.value))
-
     # -- cameras -------------------------------------------------------------------------------------
 
-    def _on_connect(self, client: Any) -> None:
-        with self._lock:
-            self._cam_mode[client.client_id] = "Free"
-
-    def _on_disconnect(self, client: Any) -> None:
-        with self._lock:
-            self._cam_mode.pop(client.client_id, None)
-
-    def _on_camera(self, event: Any) -> None:
-        client = event.client
-        mode = self._cam_bg.value
-        if client is None:
-            return
-        self._cam_mode[client.client_id] = mode
-        if mode == "Top":
-            target = [self._selected] if self._selected is not None else self._shown
-            ext = extent(target or self.run.trajectories, include_runway=self.run.task == "land")
-            pos, look = top_camera(ext, float(client.camera.fov))
-            move_camera(client, pos, look)
-        elif mode == "Chase":
-            self._update_cameras()
-
-    def _update_cameras(self) -> None:
-        """Move every client in chase mode behind EJ at the current time."""
-        traj = self._selected
-        if traj is None:
-            return
-        chasers = [cid for cid, m in self._cam_mode.items() if m == "Chase"]
-        if not chasers:
-            return
-        clients = self.server.get_clients()
-        dist_km = 4.0 * JET_LENGTH_M * self._size / SCENE_UNIT_M
-        pos, look = chase_camera(traj.ej.position(self._t), traj.ej.fwd[traj.step_at(self._t)], dist_km)
-        for cid in chasers:
-            client = clients.get(cid)
-            if client is not None:
-                move_camera(client, pos, look)
-
-
-def serve(run: str | Path, update: int | None = None, host: str = "127.0.0.1", port: int = 8080,
-          traj: int | None = None, leaf: int | None = None, out: Callable[[str], None] | None = None) -> None:
-    """`jetx view`: load the run read-only, print the URL, serve until Ctrl-C (or SIGTERM), then stop cleanly.
-
-    Raises:
-        JetxError: missing run, update, trajectory or leaf; port in use.
-    """
-    say = out or (lambda s: print(s, flush=True))
-    view = load_run_view(run, update=update)
-    viewer = Viewer(view, host=host, port=port, traj=traj, leaf=leaf)
-    if not is_loopback(host):
-        print(f"warning: the viewer listens on {host}:{viewer.port}; anyone who can reach this port can see "
-              "the run (there is no authentication)", file=sys.stderr, flush=True)
-    say(f"jetx view: {view.run_dir} ({len(view.trajectories)} trajectories, {view.leaf_source}) at {viewer.url}")
-    say(f"(a browser without a GPU renders faster at half resolution: {viewer.url}/?fixedDpr=0.5)")
-    say("press Ctrl-C to stop")
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        raise KeyboardInterrupt
-
-    # SIGINT explicitly too: a process started in the background of a script inherits SIGINT ignored.
-    previous: dict[int, Any] = {}
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            previous[sig] = signal.signal(sig, on_signal)
-    try:
-        while True:
-            time.sleep(0.5)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        viewer.stop()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-        say("jetx view: stopped")
+    def _camera_preset(self, mode: str, client: Any) -> Pose | None:
+        """Top: straight above the chosen trajectory (or everything shown); other modes are not presets."""
+        if mode != "Top":
+            return None
+        target = [self._selected] if self._selected is not None else self._shown
+        ext = extent(target or self.run.trajectories, include_runway=self.run.task == "land")
+        return top_camera(ext, float(client.camera.fov))

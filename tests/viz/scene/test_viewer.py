@@ -20,7 +20,8 @@ from jetx.errors import JetxError
 from jetx.viz.scene.paths import to_scene
 from jetx.viz.scene.run_view import load_run_view
 from jetx.viz.scene.sample_run import make_sample_run
-from jetx.viz.scene.viewer import Viewer, check_port_free, is_loopback
+from jetx.viz.scene.viewer import Viewer
+from jetx.web.net import check_port_free, is_loopback
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -67,7 +68,7 @@ def test_viewer_state_filters_selection_and_playback(run_dir: Path) -> None:
         # choose a trajectory, pose at a time: the EJ mesh sits where the track says
         v.select(5)
         traj = view.traj(5)
-        assert v._time_sl.max == traj.length
+        assert v.playback.time_slider.max == traj.length
         v.set_time(7.25)
         assert np.allclose(v._ej.position, to_scene(traj.ej.position(7.25)), atol=1e-6)
         assert f"step **7** of {traj.length}" in v._now_md.content

@@ -1,0 +1,34 @@
+"""The serving loop of `jetx view` and `jetx label`: wait until Ctrl-C or SIGTERM, then stop cleanly."""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from types import FrameType
+from typing import Any, Callable
+
+
+def serve_until_stopped(stop: Callable[[], None], poll_s: float = 0.5) -> None:
+    """Sleep until Ctrl-C (SIGINT) or SIGTERM, then call `stop` (also on any other exit).
+
+    SIGINT is caught explicitly too: a process started in the background of a script inherits SIGINT
+    ignored. The previous handlers come back afterwards; off the main thread no handler is installed.
+    """
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        raise KeyboardInterrupt
+
+    previous: dict[int, Any] = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, on_signal)
+    try:
+        while True:
+            time.sleep(poll_s)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        stop()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)

@@ -26,6 +26,7 @@ from jetx.trainer.loop.store import RunStore
 from jetx.viz.scene.sample_run import make_sample_run
 from jetx.web import frames
 from jetx.web.guard import Site, split_host_port
+from jetx.web.net import http_url, is_loopback, local_url
 
 SUBPROTOCOL = "viser-v" + __import__("viser").__version__
 
@@ -55,6 +56,16 @@ def test_host_and_origin_rules():
     assert wild.refusal("192.0.2.8", None, "192.0.2.7") is not None
     assert split_host_port("[::1]:9", 80) == ("::1", 9) and split_host_port("A.Example.:7", 80) == ("a.example", 7)
     assert split_host_port("a:0", 80) is None and split_host_port("a:", 80) is None
+
+
+def test_one_loopback_rule_for_hosts_and_connections():
+    assert is_loopback("127.0.0.1") and is_loopback("127.3.4.5") and is_loopback("localhost") and is_loopback("::1")
+    assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.5") and not is_loopback("::")
+    assert not is_loopback("no-such-host.invalid")
+    # the guard applies the same rule to the address a connection arrived on: 'localhost' only on loopback
+    assert "localhost" in Site("127.0.0.1", 80).names("127.0.0.1")
+    assert "localhost" not in Site("192.0.2.7", 80).names("192.0.2.7")
+    assert http_url("::1", 8) == "http://[::1]:8" and local_url("0.0.0.0", 8) == "http://127.0.0.1:8"
 
 
 def _frame(payload: bytes, opcode: int = frames.BINARY) -> frames.Message:

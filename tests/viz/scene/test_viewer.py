@@ -21,7 +21,7 @@ from jetx.viz.scene.paths import to_scene
 from jetx.viz.scene.run_view import load_run_view
 from jetx.viz.scene.sample_run import make_sample_run
 from jetx.viz.scene.viewer import Viewer
-from jetx.web.net import check_port_free, is_loopback
+from jetx.web.net import check_port_free
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -103,8 +103,6 @@ def test_viewer_rejects_bad_input_in_one_line(run_dir: Path) -> None:
     with pytest.raises(JetxError, match="trajectory 40 does not exist"):
         Viewer(view, port=0, traj=40)
     assert viewer_threads() == []
-    assert is_loopback("127.0.0.1") and is_loopback("localhost") and is_loopback("::1")
-    assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.5")
 
 
 def _start_cli(args: list[str]) -> tuple[subprocess.Popen, str]:

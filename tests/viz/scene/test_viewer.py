@@ -20,7 +20,8 @@ from jetx.errors import JetxError
 from jetx.viz.scene.paths import to_scene
 from jetx.viz.scene.run_view import load_run_view
 from jetx.viz.scene.sample_run import make_sample_run
-from jetx.viz.scene.viewer import Viewer, check_port_free, is_loopback
+from jetx.viz.scene.viewer import Viewer
+from jetx.web.net import check_port_free
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -67,7 +68,7 @@ def test_viewer_state_filters_selection_and_playback(run_dir: Path) -> None:
         # choose a trajectory, pose at a time: the EJ mesh sits where the track says
         v.select(5)
         traj = view.traj(5)
-        assert v._time_sl.max == traj.length
+        assert v.playback.time_slider.max == traj.length
         v.set_time(7.25)
         assert np.allclose(v._ej.position, to_scene(traj.ej.position(7.25)), atol=1e-6)
         assert f"step **7** of {traj.length}" in v._now_md.content
@@ -102,8 +103,6 @@ def test_viewer_rejects_bad_input_in_one_line(run_dir: Path) -> None:
     with pytest.raises(JetxError, match="trajectory 40 does not exist"):
         Viewer(view, port=0, traj=40)
     assert viewer_threads() == []
-    assert is_loopback("127.0.0.1") and is_loopback("localhost") and is_loopback("::1")
-    assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.5")
 
 
 def _start_cli(args: list[str]) -> tuple[subprocess.Popen, str]:

@@ -9,7 +9,8 @@ All functions are pure and take plain arrays, so they can be checked on hand-bui
   get wrong, by the reward-tree fit's own 0-1 rule (`jetx.trainer.reward.criteria.base.is_wrong`):
   returns equal up to 1e-9 of the largest |return| count as equal, and equal counts as wrong. Random
   guessing gives 0.5.
-* `loss_nll`: mean Bradley-Terry NLL (nats) of the soft labels under sigmoid(G_a - G_b), temperature 1.
+* `loss_nll`: mean Bradley-Terry NLL (nats) of the soft labels under sigmoid(G_a - G_b), temperature 1
+  (`jetx.trainer.reward.bradley_terry.mean_nll`).
 * `pearson`: Pearson correlation of per-step predicted rewards with the oracle's, on the evaluation dataset
   (Figure 4 d).
 * `kendall`: Kendall's tau-b between predicted and oracle returns of the evaluation trajectories (Figure 4 e).
@@ -25,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from jetx.trainer.reward.bradley_terry import mean_nll
 from jetx.trainer.reward.criteria.base import zero_one_loss
 
 
@@ -61,10 +63,7 @@ def loss_nll(returns: dict[int, float], a: np.ndarray, b: np.ndarray, p: np.ndar
     if p.shape[0] == 0:
         return None
     ga, gb = _pair_returns(returns, a, b)
-    d = ga - gb
-    # -log sigmoid(d) = logaddexp(0, -d), stable for large |d|
-    nll = p * np.logaddexp(0.0, -d) + (1.0 - p) * np.logaddexp(0.0, d)
-    return float(np.mean(nll))
+    return mean_nll(ga - gb, p)
 
 
 def oracle_regret_ratio(model_return: float, median_oracle: float, median_random: float) -> float | None:

@@ -23,7 +23,8 @@ preferences, N trajectories, n pairs asked for):
   First, pairs that join two components of the graph (a trajectory in no preference counts as a component
   of its own): without a preference between two components their return estimates have no common scale.
   Then the pairs the tree can tell apart least: its Bradley-Terry probability that a is preferred (its
-  predicted returns, with the temperature that best explains the answers so far) nearest 1/2, i.e. the
+  predicted returns, with the temperature that best explains the answers so far, at least 0.05 times the
+  spread of their return differences) nearest 1/2, i.e. the
   largest answer variance w = p (1 - p); an answer either way then moves the tree (a leaf reward, a
   threshold, or a split it lacks). Among pairs equally uncertain to within `TIE_BREAK` of w, the one whose
   answer says most about the leaf rewards and threshold positions that few answers have pinned down: each
@@ -61,11 +62,13 @@ from typing import Any, Protocol, Sequence
 import numpy as np
 
 from jetx.errors import JetxError
+from jetx.trainer.reward.bradley_terry import component_labels, fit_temperature
 
 MEMBERS = 5  # bootstrap trees of `disagreement`
 BAND = 0.1  # `structure`: share of a split node's timesteps, on each side, that make a threshold band
 RIDGE = 1.0  # `structure`: lambda of A = lambda I + ..., in squared timestep counts
 TIE_BREAK = 0.01  # `structure`: weight of the leaf-and-threshold information beside the answer variance
+TEMPERATURE_RANGE = (0.05, 10.0)  # `structure`: beta's range, in units of the answered return differences' spread
 
 
 @dataclass(frozen=True)
@@ -149,8 +152,8 @@ class QueryData:
         return int(np.sum(self.p != 0.5))
 
     def answered(self) -> set[tuple[int, int]]:
-        """Unordered answered pairs (smaller id, larger id)."""
-        return {(min(x, y), max(x, y)) for x, y in zip(self.a.tolist(), self.b.tolist())}
+        """Unordered answered pairs (`pair_key`)."""
+        return {pair_key(x, y) for x, y in zip(self.a.tolist(), self.b.tolist())}
 
 
 @dataclass(frozen=True)
@@ -177,6 +180,12 @@ class PairStrategy(Protocol):
 # --------------------------------------------------------------------------------------------------
 # candidates and selection
 # --------------------------------------------------------------------------------------------------
+
+
+def pair_key(a: int, b: int) -> tuple[int, int]:
+    """The unordered identity of a pair of trajectories: (smaller id, larger id)."""
+    a, b = int(a), int(b)
+    return (a, b) if a < b else (b, a)
 
 
 def candidate_pairs(ids: Sequence[int], answered: set[tuple[int, int]] = frozenset()) -> np.ndarray:
@@ -459,25 +468,18 @@ def tree_columns(tree: Any, X: np.ndarray, traj: np.ndarray, band: float = BAND)
     return Columns(Z, ids, labels)
 
 
-def _bt_temperature(dG: np.ndarray, p: np.ndarray) -> float:
-    """Maximum-likelihood Bradley-Terry temperature of answers p given return differences dG (grid over
-    0.02 .. 10 times their spread, at least 0.05 times it)."""
+def _answer_temperature(dG: np.ndarray, p: np.ndarray) -> float:
+    """The Bradley-Terry temperature that best explains answers p given the tree's return differences dG.
+
+    The maximum-likelihood beta (`jetx.trainer.reward.bradley_terry.fit_temperature`) on `TEMPERATURE_RANGE`
+    times the spread of dG (its std; else max |dG|; else 1): the floor keeps a tree that orders every answer
+    as given (likelihood maximal as beta -> 0) from calling every other pair certain. The floor also where
+    the answers do not fix beta (every dG = 0).
+    """
     s = float(np.std(dG)) or float(np.max(np.abs(dG))) or 1.0
-    grid = s * np.geomspace(0.05, 10.0, 40)
-    z = dG[None, :] / grid[:, None]
-    logp = -np.logaddexp(0.0, -z)
-    log1p = -np.logaddexp(0.0, z)
-    ll = (p[None, :] * logp + (1 - p[None, :]) * log1p).sum(1)
-    return float(grid[int(np.argmax(ll))])
-
-
-def _component_labels(n: int, ra: np.ndarray, rb: np.ndarray) -> np.ndarray:
-    """Connected-component label of each of n nodes of the undirected graph with edges (ra, rb)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    graph = coo_matrix((np.ones(len(ra)), (ra, rb)), shape=(n, n))
-    return connected_components(graph, directed=False)[1].astype(np.int64)
+    lo, hi = s * TEMPERATURE_RANGE[0], s * TEMPERATURE_RANGE[1]
+    beta = fit_temperature(dG, p, lo, hi).beta
+    return lo if beta is None else beta
 
 
 class StructurePairs:
@@ -502,7 +504,7 @@ class StructurePairs:
         known = np.isin(data.a, ids) & np.isin(data.b, ids)
         ra, rb = np.searchsorted(ids, data.a[known]), np.searchsorted(ids, data.b[known])
         dG_ans = G[ra] - G[rb]
-        beta = _bt_temperature(dG_ans, data.p[known]) if len(ra) else 1.0
+        beta = _answer_temperature(dG_ans, data.p[known]) if len(ra) else 1.0
         Za = Z[ra] - Z[rb]
         A = RIDGE * np.eye(Z.shape[1]) + (Za * _bernoulli_var(dG_ans / beta)[:, None]).T @ Za
         ca, cb = np.searchsorted(ids, candidates[:, 0]), np.searchsorted(ids, candidates[:, 1])
@@ -511,7 +513,7 @@ class StructurePairs:
         w = _bernoulli_var(logit)  # answer variance: 1/4 when the tree cannot tell the pair apart
         V = Zc @ np.linalg.inv(A)  # row m: A^-1 z_m (A is symmetric)
         var = np.einsum("mc,mc->m", V, Zc)
-        label = _component_labels(len(ids), ra, rb)
+        label = component_labels(len(ids), ra, rb)
         perm = rng.permutation(len(candidates))
         avail = np.ones(len(candidates), dtype=bool)
         uses = np.zeros(len(ids), dtype=np.int64)

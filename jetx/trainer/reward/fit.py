@@ -79,6 +79,7 @@ import numpy as np
 from jetx.errors import JetxError
 from jetx.limits import MAX_LEAVES
 from jetx.trainer.reward import kernels as K
+from jetx.trainer.reward.bradley_terry import n_components
 from jetx.trainer.reward.criteria.base import PruneLoss, SplitCriterion, equal_tolerance, zero_one_loss
 from jetx.trainer.reward.criteria.bradley_terry import BradleyTerryGrowth, newton_bt
 from jetx.trainer.reward.criteria.cross_entropy import CrossEntropyLoss
@@ -165,23 +166,6 @@ def _check_inputs(
         if len(set(names)) != len(names):
             raise JetxError("feature names must be distinct")
     return X, traj, a, b, p, names
-
-
-def _components(n: int, a: np.ndarray, b: np.ndarray) -> int:
-    """Number of connected components of the undirected preference graph on n nodes."""
-    parent = np.arange(n)
-
-    def find(x: int) -> int:
-        while parent[x] != x:
-            parent[x] = parent[parent[x]]
-            x = parent[x]
-        return x
-
-    for u, v in zip(a.tolist(), b.tolist()):
-        ru, rv = find(u), find(v)
-        if ru != rv:
-            parent[max(ru, rv)] = min(ru, rv)
-    return len({find(i) for i in range(n)})
 
 
 # -------------------------------------------------------------------------------------------------
@@ -527,7 +511,7 @@ class _Data:
         self.lengths = np.bincount(self.step_traj, minlength=self.n_traj)
         self.ia = np.searchsorted(self.used_ids, a)
         self.ib = np.searchsorted(self.used_ids, b)
-        self.n_comp = _components(self.n_traj, self.ia, self.ib)
+        self.n_comp = n_components(self.n_traj, self.ia, self.ib)
 
     def subset(self, keep: np.ndarray) -> "_Data":
         """The same trajectories with only the preferences marked in `keep`."""

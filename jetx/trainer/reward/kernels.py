@@ -1,7 +1,8 @@
 """Compiled inner loops shared by every reward-tree fit (used by `jetx.trainer.reward.fit`).
 
 The criterion-specific kernels live with their criterion (`jetx.trainer.reward.criteria`); these are
-the ones every fit runs: Bradley-Terry return estimation, split thresholds and the partition of a leaf.
+the ones every fit runs: the Bradley-Terry loss (the numba twins of `jetx.trainer.reward.bradley_terry`'s
+`pair_nll` and `mean_nll`) and return estimation, split thresholds and the partition of a leaf.
 
 Tool choice: numba (`njit(cache=True)`), not torch. The hot loop of the 0-1 criterion is an incremental
 sweep over the sorted timesteps of one leaf and one feature, with a branch-and-bound over windows of
@@ -27,9 +28,29 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from jetx.trainer.reward.bradley_terry import pair_nll
+
 # -------------------------------------------------------------------------------------------------
-# return estimation
+# the Bradley-Terry loss and return estimation
 # -------------------------------------------------------------------------------------------------
+
+bt_pair_nll = njit(inline="always", cache=True)(pair_nll)
+
+
+@njit(cache=True, nogil=True)
+def bt_mean_nll(d: np.ndarray, p: np.ndarray) -> float:
+    """Mean `bt_pair_nll` of labels p at logits d, summed in order (0.0 without pairs): the numba twin of
+    `bradley_terry.mean_nll`."""
+    total = 0.0
+    for k in range(d.shape[0]):
+        total += bt_pair_nll(d[k], p[k])
+    return total / max(d.shape[0], 1)
+
+
+def kernel_prefs(a: np.ndarray, b: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Preferences as the kernels take them: ends a, b as contiguous int64, labels p as contiguous float64."""
+    return (np.ascontiguousarray(a, dtype=np.int64), np.ascontiguousarray(b, dtype=np.int64),
+            np.ascontiguousarray(p, dtype=np.float64))
 
 
 @njit(cache=True)
@@ -63,10 +84,7 @@ def bt_nll_adam(
         loss = 0.0
         for j in range(k):
             d = g[a[j]] - g[b[j]]
-            # -log sigmoid(d) = softplus(-d), computed without overflow
-            sp_neg = max(-d, 0.0) + np.log1p(np.exp(-abs(d)))
-            sp_pos = sp_neg + d  # softplus(d) = softplus(-d) + d
-            loss += p[j] * sp_neg + (1.0 - p[j]) * sp_pos
+            loss += bt_pair_nll(d, p[j])
             q = 1.0 / (1.0 + np.exp(-d))
             gr = (q - p[j]) / k
             grad[a[j]] += gr
@@ -84,7 +102,6 @@ def bt_nll_adam(
     return max_iter, loss, False
 
 
-
 # -------------------------------------------------------------------------------------------------
 # shared helpers
 # -------------------------------------------------------------------------------------------------
@@ -100,6 +117,20 @@ def midpoint(lo: float, hi: float) -> float:
     if not (lo < t and t <= hi):
         t = hi
     return t
+
+
+@njit(inline="always", cache=True)
+def merge_deltas(q: int, left: np.ndarray, right: np.ndarray, value: np.ndarray) -> tuple[int, int, float, float]:
+    """Merging node q's two leaf children into q: (left child u, right child v, r_q - r_u, r_q - r_v)."""
+    u = left[q]
+    v = right[q]
+    return u, v, value[q] - value[u], value[q] - value[v]
+
+
+@njit(inline="always", cache=True)
+def merged_return(G: np.ndarray, counts: np.ndarray, i: int, u: int, v: int, du: float, dv: float) -> float:
+    """Trajectory i's return after a merge (`merge_deltas`): counts[i, node] is its timesteps in node."""
+    return G[i] + counts[i, u] * du + counts[i, v] * dv
 
 
 @njit(cache=True, nogil=True)

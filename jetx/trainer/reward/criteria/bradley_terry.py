@@ -29,7 +29,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from jetx.trainer.reward.bradley_terry import incidence
 from jetx.trainer.reward.criteria.base import GrowerState
+from jetx.trainer.reward.kernels import bt_mean_nll, bt_pair_nll, kernel_prefs
 
 NEWTON_TOL = 1e-9
 NEWTON_MAX_ITER = 50
@@ -58,19 +60,12 @@ class BradleyTerryGrowth:
     def __init__(self, Z: np.ndarray, ia: np.ndarray, ib: np.ndarray, p: np.ndarray, n_traj: int,
                  capacity: int, ridge: float, lam: float, min_steps: int, max_slopes: int = 1) -> None:
         self.Z = np.ascontiguousarray(Z, dtype=np.float64)
-        self.ia = np.ascontiguousarray(ia, dtype=np.int64)
-        self.ib = np.ascontiguousarray(ib, dtype=np.int64)
-        self.p = np.ascontiguousarray(p, dtype=np.float64)
+        self.ia, self.ib, self.p = kernel_prefs(ia, ib, p)
         self.n_traj = int(n_traj)
         self.ridge, self.lam, self.min_steps = float(ridge), float(lam), int(min_steps)
         self.max_slopes = int(max_slopes)
         self.slopable = np.std(self.Z, axis=0) > 0 if len(self.Z) else np.zeros(self.Z.shape[1], dtype=bool)
-        k = self.ia.shape[0]
-        ends = np.concatenate([self.ia, self.ib])
-        srt = np.argsort(ends, kind="stable")
-        self.tp_idx = np.ascontiguousarray(np.concatenate([np.arange(k), np.arange(k)])[srt], dtype=np.int64)
-        self.tp_ptr = np.zeros(self.n_traj + 1, dtype=np.int64)
-        np.cumsum(np.bincount(ends, minlength=self.n_traj), out=self.tp_ptr[1:])
+        self.tp_ptr, self.tp_idx = incidence(self.ia, self.ib, self.n_traj)
         k_s = max(self.max_slopes, 1)
         self.a = np.zeros(capacity)                         # intercept of each node's reward
         self.b = np.zeros((capacity, k_s))                  # slopes on z[:, f[node, j]]
@@ -84,7 +79,7 @@ class BradleyTerryGrowth:
         """Penalised mean cross-entropy at returns G (default: the current ones)."""
         G = self.G if G is None else G
         theta = self._theta_of(self._leaves)
-        return float(mean_ce_logits(G[self.ia] - G[self.ib], self.p)) + self.ridge * float(theta @ theta)
+        return float(bt_mean_nll(G[self.ia] - G[self.ib], self.p)) + self.ridge * float(theta @ theta)
 
     def _theta_of(self, leaves: np.ndarray) -> np.ndarray:
         on = self.f[leaves] >= 0
@@ -119,20 +114,20 @@ class BradleyTerryGrowth:
 
     # -- moves -----------------------------------------------------------------------------------------
 
-    def _weights(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _weights(self) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+        """(logits d, the score statistic's preferences: ends, weights w and h, and their incidence)."""
         d = self.G[self.ia] - self.G[self.ib]
         q = 0.5 * (1.0 + np.tanh(0.5 * d))
-        return d, q - self.p, q * (1.0 - q)
+        return d, (self.ia, self.ib, q - self.p, q * (1.0 - q), self.tp_ptr, self.tp_idx)
 
     def best_split(self, grower: GrowerState) -> tuple[float, int, int, int] | None:
         """The split with the largest exact loss decrease: (decrease, node, feature, position), or None."""
         if len(grower.leaves) >= grower.capacity // 2 + 1:
             return None
-        d0, w, h = self._weights()
+        d0, prefs = self._weights()
         leaves = np.asarray(grower.leaves, dtype=np.int64)
         gain, feat, pos = split_scores(grower.Xt, grower.order, grower.step_traj, leaves, grower.seg_start,
-                                       grower.seg_end, w, h, self.ia, self.ib, self.tp_ptr, self.tp_idx,
-                                       self.n_traj, self.lam, self.min_steps)
+                                       grower.seg_end, prefs, self.lam, self.min_steps)
         best: tuple[float, int, int, int] | None = None
         for q in np.flatnonzero(feat >= 0):
             node = int(leaves[q])
@@ -150,14 +145,13 @@ class BradleyTerryGrowth:
         leaves = np.asarray([n for n in grower.leaves if np.any(self.f[n] < 0)], dtype=np.int64)
         if len(leaves) == 0:
             return None
-        d0, w, h = self._weights()
+        d0, prefs = self._weights()
         best: tuple[float, int, int] | None = None
         for node in leaves:
             steps = grower.order[0, grower.seg_start[node]: grower.seg_end[node]]
             allowed = self.slopable.copy()
             allowed[self.f[node][self.f[node] >= 0]] = False
-            feat = slope_score(self.Z, steps, grower.step_traj, w, h, self.ia, self.ib, self.tp_ptr,
-                               self.tp_idx, self.n_traj, self.lam, allowed)
+            feat = slope_score(self.Z, steps, grower.step_traj, prefs, self.lam, allowed)
             if feat < 0:
                 continue
             s = np.bincount(grower.step_traj[steps], weights=self.Z[steps, feat], minlength=self.n_traj)
@@ -196,26 +190,12 @@ class BradleyTerryGrowth:
 
 
 @njit(cache=True, nogil=True)
-def _softplus(x: float) -> float:
-    return max(x, 0.0) + np.log1p(np.exp(-abs(x)))
-
-
-@njit(cache=True, nogil=True)
-def mean_ce_logits(d: np.ndarray, p: np.ndarray) -> float:
-    """Mean cross-entropy of sigmoid(d) against p."""
-    total = 0.0
-    for k in range(d.shape[0]):
-        total += p[k] * _softplus(-d[k]) + (1.0 - p[k]) * _softplus(d[k])
-    return total / max(d.shape[0], 1)
-
-
-@njit(cache=True, nogil=True)
 def newton_bt(D: np.ndarray, p: np.ndarray, theta0: np.ndarray, ridge: float, tol: float, max_iter: int) -> np.ndarray:
     """argmin_theta mean CE(sigmoid(D theta), p) + ridge |theta|^2 by Newton's method with step halving."""
     k, m = D.shape
     theta = theta0.copy()
     d = D @ theta
-    cur = mean_ce_logits(d, p) + ridge * np.dot(theta, theta)
+    cur = bt_mean_nll(d, p) + ridge * np.dot(theta, theta)
     for _ in range(max_iter):
         q = 0.5 * (1.0 + np.tanh(0.5 * d))
         grad = D.T @ (q - p) / k + 2.0 * ridge * theta
@@ -226,7 +206,7 @@ def newton_bt(D: np.ndarray, p: np.ndarray, theta0: np.ndarray, ridge: float, to
         while True:
             cand = theta - t * step
             dc = D @ cand
-            val = mean_ce_logits(dc, p) + ridge * np.dot(cand, cand)
+            val = bt_mean_nll(dc, p) + ridge * np.dot(cand, cand)
             if val <= cur or t < 1e-6:
                 break
             t *= 0.5
@@ -259,8 +239,7 @@ def exact_gain(d0: np.ndarray, dv: np.ndarray, p: np.ndarray, ridge: float, iter
         t -= g / hh
     dec = 0.0
     for j in nz:
-        a, b = d0[j], d0[j] + t * dv[j]
-        dec += p[j] * (_softplus(-a) - _softplus(-b)) + (1.0 - p[j]) * (_softplus(a) - _softplus(b))
+        dec += bt_pair_nll(d0[j], p[j]) - bt_pair_nll(d0[j] + t * dv[j], p[j])
     return dec / max(k, 1) - ridge * t * t
 
 
@@ -272,13 +251,7 @@ def split_scores(
     leaves: np.ndarray,
     seg_start: np.ndarray,
     seg_end: np.ndarray,
-    w: np.ndarray,
-    h: np.ndarray,
-    pa: np.ndarray,
-    pb: np.ndarray,
-    tp_ptr: np.ndarray,
-    tp_idx: np.ndarray,
-    n_traj: int,
+    prefs: tuple[np.ndarray, ...],
     lam: float,
     min_steps: int,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -289,7 +262,10 @@ def split_scores(
     = sum_i H_i cL_i^2 - 2 sum_k h_k cL_a cL_b (H_i: its summed h). Moving one timestep of i left
     therefore costs O(1) plus one term per preference whose both trajectories visit the leaf.
     Feature -1 when a leaf has no admissible threshold. Ties go to the lowest feature, then position.
+    `prefs` = (pa, pb, w, h, tp_ptr, tp_idx): the preferences' ends, their weights and `incidence`.
     """
+    pa, pb, w, h, tp_ptr, tp_idx = prefs
+    n_traj = tp_ptr.shape[0] - 1
     n_feat = Xt.shape[0]
     n_leaves = leaves.shape[0]
     best = np.zeros(n_leaves)
@@ -367,17 +343,14 @@ def slope_score(
     Z: np.ndarray,
     steps: np.ndarray,
     step_traj: np.ndarray,
-    w: np.ndarray,
-    h: np.ndarray,
-    pa: np.ndarray,
-    pb: np.ndarray,
-    tp_ptr: np.ndarray,
-    tp_idx: np.ndarray,
-    n_traj: int,
+    prefs: tuple[np.ndarray, ...],
     lam: float,
     slopable: np.ndarray,
 ) -> int:
-    """The feature whose slope in the leaf holding `steps` has the largest score (-1 if none)."""
+    """The feature whose slope in the leaf holding `steps` has the largest score (-1 if none); `prefs` as
+    for `split_scores`."""
+    pa, pb, w, h, tp_ptr, tp_idx = prefs
+    n_traj = tp_ptr.shape[0] - 1
     n_feat = Z.shape[1]
     sums = np.zeros((n_traj, n_feat))
     seen = np.zeros(n_traj, dtype=np.bool_)

@@ -479,7 +479,7 @@ def experts_cmd(
 ) -> None:
     """Compare experts: agreement, each tree against everyone's answers, self-contradictions, Bradley-Terry
     temperature against their own tree, and the rules where their trees differ most."""
-    from jetx.label.experts import experts_command
+    from jetx.commands.experts import experts_command
 
     experts_command(run, annotator, as_json=as_json, save_trees=save_trees)
 

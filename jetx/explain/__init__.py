@@ -10,6 +10,7 @@ Modules, one job each:
 * `story`: `story`, a trajectory as a nested program (paper Figure 7c);
 * `counterfactual`: `explain_step`, the smallest change that would have earned a timestep more reward;
 * `summary`: `tree_summary`, rules, feature usage and the oracle's features;
+* `experts`: `compare_experts`, how a run's annotators agree, contradict themselves and differ in their trees;
 * `command`: `explanation` / `render` / `explain_command`, what `jetx explain` calls.
 
 Every report has `to_text()`, `to_markdown()` and `to_dict()`.

@@ -10,7 +10,7 @@ SVG, so it opens offline in any browser and can be mailed around. Sections, in o
 5. trajectories as feature time series coloured by oracle regret (Figure 5);
 6. the 2D partition on the chosen features with the trajectories over it (Figure 7d);
 7. the nested-program story of chosen trajectories (Figure 7c), from `jetx.explain`;
-8. experts, only when the first run has answers from two or more annotators (`jetx.label.experts`);
+8. experts, only when the first run has answers from two or more annotators (`jetx.viz.experts`);
 9. configuration and versions.
 
 Sections 3, 4, 6 and 7 are about one run's tree: the first run given that has one (its update
@@ -293,7 +293,7 @@ def build_report(
 
 def _experts_section(run: RunData) -> str | None:
     """The experts comparison of a run with several annotators (None for a single annotator)."""
-    from jetx.label.experts import experts_html
+    from jetx.viz.experts import experts_html
 
     return experts_html(run.path)
 

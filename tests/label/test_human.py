@@ -18,7 +18,7 @@ import time
 import numpy as np
 
 from jetx.label import answers as A
-from jetx.label.experts import compare_experts
+from jetx.explain.experts import compare_experts
 from jetx.label.human import HumanAnnotator
 from jetx.trainer.loop.config import TrainConfig
 from jetx.trainer.loop.online import _prefs_after, resume

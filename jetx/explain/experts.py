@@ -1,5 +1,7 @@
-"""`jetx experts`: how several experts' preferences on one run compare (paper, "Conclusions and Future Work":
-learn one reward tree per expert, then use the trees to find biases, inconsistencies and trade-offs).
+"""How several experts' preferences on one run compare, the analysis behind `jetx experts` and the report's
+experts section (paper, "Conclusions and Future Work": learn one reward tree per expert, then use the trees
+to find biases, inconsistencies and trade-offs). It only reads the run store and fits trees in memory;
+`compare_experts` returns an `ExpertsReport`, `format_report` its plain text.
 
 Every answer is read as a verdict on an unordered pair {i, j} (i < j): **i** (p > 0.5 for i over j),
 **j** (p < 0.5) or **same** (p = 0.5). For each expert (every annotator name in the store, the oracle
@@ -8,19 +10,22 @@ included, or the ones asked for):
 * **agreement** with each other expert, over the pairs both answered: the share with the same verdict
   (``agreement``), and the share with the same direction among pairs both answered strictly
   (``strict_agreement``). An expert who answered a pair twice counts with their first answer.
-* **tree agreement**: each expert's own reward tree, fitted on their answers alone exactly as `jetx fit`
-  does (paper defaults: 0-1 split, alpha 2.5e-3, at most 100 leaves; the task's return sign), and the
-  share of every expert's strict answers whose direction each tree predicts (equal predicted returns
-  count as wrong, as in the 0-1 loss). The diagonal is each tree's fit to its own expert.
+* **tree agreement**: each expert's own reward tree, fitted on their answers alone with the paper's recipe
+  (0-1 split, alpha 2.5e-3, at most 100 leaves, seed 0; the task's return sign), the recipe of `jetx
+  train`'s default tree model (`jetx fit` defaults to jetx's recipe instead), and the share of every
+  expert's strict answers whose direction each tree predicts (equal predicted returns count as wrong, as
+  in the 0-1 loss). The diagonal is each tree's fit to its own expert.
 * **consistency**: self-contradictions on *repeated* pairs (the same pair answered more than once, in
   either order, with different verdicts; the labelling app never asks twice, imported data may) and on
   *triangles*: among the expert's strict answers, every three trajectories answered pairwise
   i > j > k > i form an intransitive cycle; reported as cyclic triangles / strictly answered triangles.
 * **temperature**: the maximum-likelihood Bradley-Terry beta of the expert's answers given their own
   tree's predicted returns G, P(a preferred to b) = 1 / (1 + exp((G_b - G_a) / beta)) (paper eq.
-  bradley-terry), with ties as p = 0.5 soft labels. beta is in the tree's return units; ``beta_rel`` divides
-  it by the standard deviation of the tree's returns over the run's trajectories, so experts compare.
-  beta -> 0 (answers that the tree orders perfectly) is reported as 0.
+  bradley-terry), with ties as p = 0.5 soft labels (`jetx.trainer.reward.bradley_terry.fit_temperature`,
+  searched over 1e-4 to 1e4 times the spread of the tree's returns). beta is in the tree's return units;
+  ``beta_rel`` divides it by the standard deviation of the tree's returns over the run's trajectories, so
+  experts compare. beta -> 0 (answers that the tree orders perfectly) is reported as 0, a maximum at the
+  top of the range as infinity.
 * **where the trees differ**: for each pair of experts with trees, the leaves (of either tree, with at
   least 2 % of the run's timesteps) where the two trees' per-timestep rewards differ most, both trees'
   rewards standardised over the run's timesteps (preferences fix a reward only up to scale and shift).
@@ -28,8 +33,6 @@ included, or the ones asked for):
 
 from __future__ import annotations
 
-import html
-import json
 import math
 import warnings
 from dataclasses import asdict, dataclass, field
@@ -39,11 +42,13 @@ from typing import Any, Sequence
 import numpy as np
 
 from jetx.errors import JetxError
-from jetx.label.queue import pair_key
+from jetx.trainer.loop.query import pair_key
 from jetx.trainer.loop.store import RunStore
+from jetx.trainer.reward.bradley_terry import fit_temperature
 
 MIN_LEAF_SHARE = 0.02  # leaves with fewer timesteps than this share are too thin to call a difference
 TOP_RULES = 3
+TEMPERATURE_RANGE = (1e-4, 1e4)  # beta's search range, in units of the std of the tree's returns
 
 
 def verdict(a: int, b: int, p: float) -> tuple[tuple[int, int], int]:
@@ -149,37 +154,22 @@ class Temperature:
     note: str = ""
 
 
-def bt_nll(beta: float, d: np.ndarray, p: np.ndarray) -> float:
-    """Mean negative log-likelihood of soft labels p given return differences d = G_a - G_b."""
-    z = d / beta
-    # log sigmoid(z) = -log(1 + exp(-z)), computed stably with logaddexp
-    return float(np.mean(p * np.logaddexp(0.0, -z) + (1.0 - p) * np.logaddexp(0.0, z)))
-
-
-def fit_temperature(d: np.ndarray, p: np.ndarray, scale: float) -> Temperature:
-    """MLE of beta for differences d and labels p; `scale` (std of returns) sets the search range."""
-    from scipy.optimize import minimize_scalar
-
+def expert_temperature(d: np.ndarray, p: np.ndarray, scale: float) -> Temperature:
+    """The maximum-likelihood beta of labels p given the tree's return differences d = G_a - G_b, on
+    `TEMPERATURE_RANGE` times `scale` (the std of the tree's returns; 1 when not positive)."""
     d = np.asarray(d, dtype=np.float64)
-    p = np.asarray(p, dtype=np.float64)
     n = int(len(d))
     if n == 0:
         return Temperature(None, None, 0, "no answers on trajectories the tree scores")
     scale = float(scale) if scale > 0 else 1.0
-    if not np.any(d != 0):
+    fit = fit_temperature(d, p, scale * TEMPERATURE_RANGE[0], scale * TEMPERATURE_RANGE[1])
+    if fit.beta is None:
         return Temperature(None, None, n, "the tree gives every answered pair equal returns")
-    # The likelihood keeps rising as beta -> 0 exactly when the tree orders every answer as given
-    # (and gives ties equal returns): the MLE is then the deterministic limit, not a number.
-    if np.all(((p == 1.0) & (d > 0)) | ((p == 0.0) & (d < 0)) | ((p == 0.5) & (d == 0))):
+    if fit.limit == "zero":
         return Temperature(0.0, 0.0, n, "every answer agrees with the tree: deterministic (beta -> 0)")
-    lo, hi = math.log(scale * 1e-4), math.log(scale * 1e4)
-    res = minimize_scalar(lambda lb: bt_nll(math.exp(lb), d, p), bounds=(lo, hi), method="bounded",
-                          options={"xatol": 1e-6})
-    lb = float(res.x)
-    if lb >= hi - 1e-3:
+    if fit.limit == "infinity":
         return Temperature(math.inf, math.inf, n, "answers unrelated to the tree's returns (beta -> infinity)")
-    beta = math.exp(lb)
-    return Temperature(beta, beta / scale, n)
+    return Temperature(fit.beta, fit.beta / scale, n)
 
 
 @dataclass
@@ -215,7 +205,7 @@ class ExpertsReport:
     trees: dict[str, Any] = field(default_factory=dict, repr=False)  # each expert's RewardTree
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain JSON-able form (rates included)."""
+        """Plain form (rates included; `jetx.jsonable.to_jsonable` makes it JSON)."""
         return {
             "run": self.run, "experts": self.experts, "n_answers": self.n_answers, "n_strict": self.n_strict,
             "agreement": {i: {j: {**asdict(a), "rate": a.rate, "strict_rate": a.strict_rate}
@@ -232,7 +222,8 @@ class ExpertsReport:
 
 def fit_expert_tree(X: np.ndarray, traj: np.ndarray, a: np.ndarray, b: np.ndarray, p: np.ndarray,
                     task: str | None) -> tuple[Any, list[str]]:
-    """One expert's tree, as `jetx fit` / the online loop fit it; (tree, fit warnings)."""
+    """One expert's tree by the paper's recipe, as `jetx train`'s default tree model fits it (not `jetx fit`,
+    whose default is jetx's recipe); (tree, fit warnings)."""
     from jetx.trainer.flight.features import FEATURE_NAMES
     from jetx.trainer.reward.fit import TreeFitWarning, fit_reward_tree
 
@@ -244,19 +235,9 @@ def fit_expert_tree(X: np.ndarray, traj: np.ndarray, a: np.ndarray, b: np.ndarra
     return tree, [str(w.message) for w in caught if issubclass(w.category, TreeFitWarning)]
 
 
-def _finite(obj: Any) -> Any:
-    """Non-finite floats as None, so the JSON is standard (no Infinity / NaN)."""
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
-def _pct(x: float | None) -> str:
-    return "-" if x is None else f"{100.0 * x:.0f}%"
+def percent(rate: float | None) -> str:
+    """A rate in [0, 1] as '42%'; '-' when it is undefined."""
+    return "-" if rate is None else f"{100.0 * rate:.0f}%"
 
 
 def compare_experts(run: str | Path, experts: Sequence[str] | None = None) -> ExpertsReport:
@@ -311,7 +292,7 @@ def compare_experts(run: str | Path, experts: Sequence[str] | None = None) -> Ex
         r = rets[e]
         keep = np.array([int(x) in r and int(y) in r for x, y in zip(a, b)], dtype=bool)
         d = np.array([r[int(x)] - r[int(y)] for x, y in zip(a[keep], b[keep])])
-        temps[e] = fit_temperature(d, p[keep], scale[e])
+        temps[e] = expert_temperature(d, p[keep], scale[e])
     diffs: dict[str, list[RuleDifference]] = {}
     tree_names = [e for e in names if e in trees]
     for k, i in enumerate(tree_names):
@@ -378,7 +359,7 @@ def format_report(rep: ExpertsReport) -> str:
         for k, i in enumerate(e):
             for j in e[k + 1:]:
                 a = rep.agreement[i][j]
-                rows.append([f"{i} / {j}", str(a.n_common), _pct(a.rate), str(a.n_strict), _pct(a.strict_rate)])
+                rows.append([f"{i} / {j}", str(a.n_common), percent(a.rate), str(a.n_strict), percent(a.strict_rate)])
         lines += _table(["experts", "common", "agree", "both strict", "agree"], rows)
     trees = [x for x in e if rep.tree_leaves[x] is not None]
     if trees:
@@ -388,7 +369,7 @@ def format_report(rep: ExpertsReport) -> str:
             cells = []
             for j in trees:
                 n, k = rep.tree_agreement[i][j]
-                cells.append(f"{_pct(k / n if n else None)} of {n}")
+                cells.append(f"{percent(k / n if n else None)} of {n}")
             rows.append([i] + cells)
         lines += _table(["answers"] + trees, rows)
     lines += ["", "consistency and temperature:"]
@@ -410,74 +391,3 @@ def format_report(rep: ExpertsReport) -> str:
     if rep.notes:
         lines += [""] + [f"note: {n}" for n in rep.notes]
     return "\n".join(lines)
-
-
-def experts_command(run: str | Path, experts: Sequence[str] | None = None, as_json: bool = False,
-                    save_trees: str | Path | None = None) -> ExpertsReport:
-    """`jetx experts`: print the comparison (text or one JSON object); optionally save each expert's tree."""
-    if save_trees is not None and Path(save_trees).exists() and not Path(save_trees).is_dir():
-        raise JetxError(f"--save-trees {save_trees}: exists and is not a folder")
-    rep = compare_experts(run, experts)
-    if save_trees is not None:
-        folder = Path(save_trees)
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-            for name, tree in rep.trees.items():
-                tree.save(str(folder / f"{name}.json"))
-        except OSError as exc:
-            raise JetxError(f"--save-trees {folder}: cannot write ({exc.strerror})") from None
-    if as_json:
-        print(json.dumps(_finite(rep.to_dict())))
-    else:
-        print(format_report(rep))
-    return rep
-
-
-def experts_html(run: str | Path) -> str | None:
-    """The experts section of `jetx report` (None when the run has fewer than two annotators)."""
-    with RunStore.open(run, readonly=True) as store:
-        names = list(dict.fromkeys(store.preferences().annotator))
-    if len(names) < 2:
-        return None
-    rep = compare_experts(run)
-    esc = html.escape
-    parts = ["<p class=\"caption\">Each annotator of this run as an expert with their own reward tree (fitted on "
-             "their answers alone): agreement with each other, each tree's agreement with everyone's answers, "
-             "self-contradictions, and Bradley-Terry temperature against their own tree (see "
-             "<code>jetx experts</code>).</p>"]
-    head = "".join(f"<th>{esc(t)}</th>" for t in ["expert", "answers", "strict", "leaves", "repeats contradicted",
-                                                   "cyclic triangles", "beta / std(G)"])
-    rows = []
-    for x in rep.experts:
-        c, t = rep.consistency[x], rep.temperature[x]
-        rel = "-" if t.beta_rel is None else ("inf" if math.isinf(t.beta_rel) else f"{t.beta_rel:.3g}")
-        rows.append("<tr>" + "".join(f"<td>{esc(str(v))}</td>" for v in [
-            x, rep.n_answers[x], rep.n_strict[x], rep.tree_leaves[x] or "-",
-            f"{c.n_repeat_contradictions} of {c.n_repeated}", f"{c.n_cyclic} of {c.n_triangles}", rel]) + "</tr>")
-    parts.append(f"<table class=\"kv\"><tr>{head}</tr>{''.join(rows)}</table>")
-    trees = [x for x in rep.experts if rep.tree_leaves[x] is not None]
-    head = "<th>answers \\ tree of</th>" + "".join(f"<th>{esc(t)}</th>" for t in trees)
-    rows = []
-    for i in rep.experts:
-        cells = []
-        for j in trees:
-            n, k = rep.tree_agreement[i][j]
-            cells.append(f"<td>{_pct(k / n if n else None)} of {n}</td>")
-        rows.append(f"<tr><th>{esc(i)}</th>{''.join(cells)}</tr>")
-    parts.append(f"<h3>Tree agreement</h3><table class=\"kv\"><tr>{head}</tr>{''.join(rows)}</table>")
-    pair_rows = []
-    for k, i in enumerate(rep.experts):
-        for j in rep.experts[k + 1:]:
-            a = rep.agreement[i][j]
-            pair_rows.append(f"<tr><td>{esc(i)} / {esc(j)}</td><td>{a.n_common}</td><td>{_pct(a.rate)}</td>"
-                             f"<td>{a.n_strict}</td><td>{_pct(a.strict_rate)}</td></tr>")
-    parts.append("<h3>Agreement on pairs both answered</h3><table class=\"kv\"><tr><th>experts</th><th>common</th>"
-                 "<th>same verdict</th><th>both strict</th><th>same direction</th></tr>" + "".join(pair_rows)
-                 + "</table>")
-    for key, rules in rep.differences.items():
-        if rules:
-            items = "".join(
-                f"<li><code>{esc(r.rule)}</code> ({esc(r.tree_of)}'s leaf, {100 * r.share:.0f}% of timesteps): "
-                + ", ".join(f"{esc(n)} {v:+.2f}" for n, v in r.reward_of.items()) + "</li>" for r in rules)
-            parts.append(f"<h3>Where the trees differ most: {esc(key)}</h3><ul>{items}</ul>")
-    return "\n".join(parts)

@@ -11,9 +11,8 @@ import pytest
 
 from jetx.cli import main
 from jetx.errors import JetxError
-from jetx.label.experts import (
-    compare_experts, consistency, experts_html, fit_temperature, format_report, verdict, verdicts,
-)
+from jetx.explain.experts import compare_experts, consistency, expert_temperature, format_report, verdict, verdicts
+from jetx.viz.experts import experts_html
 from jetx.trainer.flight.features import FEATURE_INDEX, FEATURE_NAMES
 from jetx.trainer.loop.store import RunStore
 from jetx.trainer.flight.trajectory import Trajectory
@@ -80,12 +79,16 @@ def test_temperature_mle_recovers_a_known_beta():
     d = rng.normal(0.0, 10.0, 4000)
     for beta in (1.0, 5.0):
         p = (rng.random(len(d)) < 1.0 / (1.0 + np.exp(-d / beta))).astype(float)
-        fit = fit_temperature(d, p, scale=10.0)
+        fit = expert_temperature(d, p, scale=10.0)
         assert fit.beta == pytest.approx(beta, rel=0.15)
         assert fit.beta_rel == pytest.approx(fit.beta / 10.0)
-    exact = fit_temperature(np.array([3.0, -2.0, 1.0]), np.array([1.0, 0.0, 1.0]), scale=2.0)
+    exact = expert_temperature(np.array([3.0, -2.0, 1.0]), np.array([1.0, 0.0, 1.0]), scale=2.0)
     assert exact.beta == 0.0 and "deterministic" in exact.note
-    assert fit_temperature(np.zeros(0), np.zeros(0), 1.0).beta is None
+    assert expert_temperature(np.zeros(0), np.zeros(0), 1.0).beta is None
+    unrelated = expert_temperature(np.array([3.0, -2.0, 1.0]), np.full(3, 0.5), scale=2.0)
+    assert unrelated.beta == math.inf and "unrelated" in unrelated.note
+    flat = expert_temperature(np.zeros(2), np.array([1.0, 0.0]), scale=2.0)
+    assert flat.beta is None and "equal returns" in flat.note
 
 
 def run_cli(args: list[str]) -> None:

@@ -1,4 +1,4 @@
-"""People in the loop: browser labelling sessions, the human annotator of the online loop, expert comparison.
+"""People in the loop: browser labelling sessions and the human annotator of the online loop.
 
 * `jetx.label.queue`: which pair an annotator sees next (pure functions, no I/O);
 * `jetx.label.answers`: reading and writing answers in a run store (one transaction each), and the
@@ -7,8 +7,8 @@
 * `jetx.label.session`: `jetx label`'s session, one page per annotator behind `jetx.label.proxy`, a small
   token-checking reverse proxy; each page is a `jetx.label.app.LabelApp` (the viser web app) that shows
   `jetx.label.queue_state`'s next pair as `jetx.label.pair_view` draws it;
-* `jetx.label.experts`: `jetx experts`, agreement, consistency and temperature of each expert and where
-  their trees differ.
+
+Comparing the experts who labelled a run (`jetx experts`) is a read-only analysis: `jetx.explain.experts`.
 
 See docs/labelling.md.
 """

@@ -41,18 +41,13 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from jetx.trainer.loop.query import QueryData, candidate_pairs, select_pairs
+from jetx.trainer.loop.query import QueryData, candidate_pairs, pair_key, select_pairs
 
 MODES = ("online", "all")
 DEFAULT_K_BATCH = 5  # the paper's K_batch = K_max / N_max = 1000 / 200
 SOURCES = ("training", "replay", "online", "all", "query")
 QUERY_BATCH = 5  # pairs an active strategy puts in the queue at a time
 
-
-def pair_key(a: int, b: int) -> tuple[int, int]:
-    """The unordered identity of a pair: (smaller id, larger id)."""
-    a, b = int(a), int(b)
-    return (a, b) if a < b else (b, a)
 
 
 @dataclass(frozen=True)

@@ -1,13 +1,17 @@
 """Planning speed of the PETS agent: decisions per second with the paper's CEM settings, on the CPU.
 
 Usage: python benchmarks/bench_planner.py [--task chase] [--threads 1] [--decisions 200] [--propagation ts1]
+       [--rounds 3]
 
 One decision = 10 CEM iterations x 20 candidates x horizon 10 through the dynamics ensemble, with the
 features of every predicted transition and the reward model on them (planner.py), and on Land the
 predicted termination (imagined steps after passing the touchdown point score zero). Measured for the task's
 oracle reward and for a 20-leaf reward tree (built from flat arrays: random splits on the 30 features at
 quantiles of real features, so its depth and lookups are like a fitted tree's). The planning path is timed
-end to end; a second, instrumented pass times the dynamics (`DynamicsEnsemble.rollout`), features
+end to end, alternating ``--rounds`` times with the yardstick `PlainCEM` (the same CEM written plainly in
+eager torch: per step the unfolded member network, `features` and the reward model) over the same
+decisions; the figure to compare is the ratio of their CPU times (median over rounds), which the load
+affects alike. A last, instrumented pass times the rollout through the ensemble, the features
 (`trajectory_features`) and reward-model calls separately to give their shares. Wall time and process CPU
 time are both reported: on a busy machine the first includes waiting for a core, the second is close to
 what an idle core would take (one torch thread).
@@ -19,8 +23,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -33,7 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from jetx.trainer.pets.agent import PetsAgent  # noqa: E402
 from jetx.trainer.pets.dynamics import DynamicsEnsemble, default_weights_path, load_dynamics  # noqa: E402
 from jetx.trainer.flight.features import FEATURE_NAMES, features, trajectory_features  # noqa: E402
-from jetx.trainer.pets.planner import PlannerConfig  # noqa: E402
+from jetx.trainer.pets.planner import PlannerConfig, truncated_normal  # noqa: E402
 from jetx.trainer.reward.models import OracleReward  # noqa: E402
 from jetx.trainer.reward.tree import RewardTree  # noqa: E402
 from jetx.trainer.flight.tasks import success_termination  # noqa: E402
@@ -88,58 +94,135 @@ class Timed:
         return out
 
 
-class TimedDynamics:
-    """The ensemble with its rollout and step calls timed."""
+class PlainCEM:
+    """The yardstick: CEM written plainly in eager torch, at the same settings and on the same models.
 
-    def __init__(self, dyn: DynamicsEnsemble):
-        self.dyn = dyn
-        self.n_members = dyn.n_members
-        self.rollout = Timed(dyn.rollout)
-        self.step = Timed(dyn.step)
-        self.step_all = Timed(dyn.step_all)
+    What a direct transcription of PETS with TS1 does per decision: per CEM iteration one member drawn at
+    random; per horizon step the member's network on the normalised input (`DynamicsEnsemble.model_input`,
+    the layers as `torch.addmm` + ReLU on the unfolded weights, the output de-normalised), the state clamp
+    and the attitude axes divided by their norms, then `features` of the step's transition and the reward
+    model on them; the elites' weighted mean and std as in `CEMPlanner`, the same truncated-normal sampler
+    and warm start. No folding, no preallocation, no batching over the horizon.
+    """
 
-    def eval(self) -> "TimedDynamics":
-        return self
+    def __init__(self, dyn: DynamicsEnsemble, reward_model, cfg: PlannerConfig, termination, seed: int = 0) -> None:
+        self.dyn, self.reward_model, self.cfg, self.termination = dyn, reward_model, cfg, termination
+        self.generator = torch.Generator().manual_seed(seed)
+        self.mean = torch.zeros(cfg.horizon, 4)
 
-    @property
-    def seconds(self) -> float:
-        return self.rollout.seconds + self.step.seconds + self.step_all.seconds
+    def reset(self) -> None:
+        self.mean = torch.zeros(self.cfg.horizon, 4)
+
+    def _step(self, s: torch.Tensor, a: torch.Tensor, member: int) -> torch.Tensor:
+        d = self.dyn
+        h = (d.model_input(s, a) - d.in_mean) / d.in_std
+        n = len(d.weights)
+        for i in range(n):
+            h = torch.addmm(d.biases[i][member, 0], h, d.weights[i][member])
+            if i < n - 1:
+                h = torch.relu(h)
+        nxt = torch.clamp(s + h[:, :37] * d.out_std + d.out_mean, d.state_low, d.state_high)
+        for start in (12, 15, 31, 34):  # the four attitude axes to unit length
+            axis = nxt[:, start:start + 3]
+            nxt[:, start:start + 3] = axis / axis.norm(dim=-1, keepdim=True)
+        return nxt
+
+    def _returns(self, state: torch.Tensor, seqs: torch.Tensor) -> torch.Tensor:
+        member = int(torch.randint(self.dyn.n_members, (1,), generator=self.generator))
+        s = state.expand(seqs.shape[0], -1)
+        ret = torch.zeros(seqs.shape[0])
+        ended = torch.zeros(seqs.shape[0], dtype=torch.bool)
+        for h in range(seqs.shape[1]):
+            nxt = self._step(s, seqs[:, h], member)
+            r = self.reward_model.predict(features(s, nxt))
+            ret = ret + torch.where(ended, 0.0, r)
+            if self.termination is not None:
+                ended = ended | self.termination(s, nxt)
+            s = nxt
+        return torch.nan_to_num(ret, nan=-math.inf, posinf=-math.inf)
+
+    @torch.inference_mode()
+    def act(self, state: np.ndarray) -> np.ndarray:
+        c = self.cfg
+        x = torch.as_tensor(state, dtype=torch.float32)
+        mean, std = self.mean.clone(), torch.full_like(self.mean, c.init_std)
+        best = mean
+        for _ in range(c.iterations):
+            seqs = truncated_normal(mean, std, c.action_low, c.action_high, c.candidates, self.generator)
+            ret = self._returns(x, seqs)
+            top, idx = torch.topk(ret, c.elites)
+            w = torch.exp(c.elite_weight_beta * (top - top[0]))
+            w = w / w.sum()
+            elites = seqs[idx]
+            e_mean = (w[:, None, None] * elites).sum(0)
+            e_std = (w[:, None, None] * (elites - e_mean) ** 2).sum(0).sqrt()
+            mean = (1 - c.update_rate) * mean + c.update_rate * e_mean
+            std = (1 - c.update_rate) * std + c.update_rate * e_std
+            best = elites[0]
+        self.mean = torch.cat([mean[1:], torch.zeros(1, 4)])
+        return best[0].double().numpy()
 
 
-def bench(dyn: DynamicsEnsemble, reward_model, states: np.ndarray, decisions: int, cfg: PlannerConfig,
-          task: str) -> dict:
-    """Median-free throughput over `decisions` decisions cycling through `states`, then the shares."""
-    threads = torch.get_num_threads()
-    term = success_termination(task)  # as make_policy builds the agents (Land: imagined rollouts end)
-    agent = PetsAgent(dyn, reward_model, np.random.default_rng(0), cfg, threads=threads, termination=term)
-    for s in states[:5]:  # warm-up: first calls allocate and fold weights
+def warm_up(agent, states: np.ndarray) -> None:
+    """A few decisions first: the first calls allocate buffers and fold weights."""
+    for s in states[:5]:
         agent.act(s)
+
+
+def run_decisions(agent, states: np.ndarray, decisions: int) -> tuple[float, float]:
+    """Wall and CPU seconds of `decisions` decisions cycling through `states` (a reset every 20)."""
     t0, c0 = time.perf_counter(), time.process_time()
     for i in range(decisions):
         if i % 20 == 0:
             agent.reset()
         agent.act(states[i % len(states)])
-    total, cpu = time.perf_counter() - t0, time.process_time() - c0
-    # instrumented pass: time each stage of the objective
-    tdyn = TimedDynamics(dyn)
+    return time.perf_counter() - t0, time.process_time() - c0
+
+
+def stage_shares(dyn: DynamicsEnsemble, reward_model, states: np.ndarray, decisions: int, cfg: PlannerConfig,
+                 task: str) -> dict:
+    """Shares of a decision's wall time: the rollout through the ensemble, the features, the reward model."""
+    agent = PetsAgent(dyn, reward_model, np.random.default_rng(0), cfg, threads=torch.get_num_threads(),
+                      termination=success_termination(task))
+    obj = agent.objective
+    troll = Timed(obj._rollout_time_major)
     tfeat = Timed(trajectory_features)
     tpred = Timed(reward_model.predict)
-    agent2 = PetsAgent(tdyn, reward_model, np.random.default_rng(0), cfg, threads=threads,  # type: ignore[arg-type]
-                       termination=term)
-    agent2.objective.trajectory_reward_fn = lambda traj: tpred(tfeat(traj, 0))  # the agent's path, timed
-    n2 = max(20, decisions // 2)
-    t1 = time.perf_counter()
-    for i in range(n2):
-        agent2.act(states[i % len(states)])
-    total2 = time.perf_counter() - t1
-    shares = {
-        "dynamics": tdyn.seconds / total2,
-        "features": tfeat.seconds / total2,
-        "reward_model": tpred.seconds / total2,
-    }
+    obj._rollout_time_major = troll  # type: ignore[method-assign]
+    obj.trajectory_reward_fn = lambda traj: tpred(tfeat(traj, 0))  # the agent's path, timed
+    warm_up(agent, states)
+    troll.seconds = tfeat.seconds = tpred.seconds = 0.0
+    total, _ = run_decisions(agent, states, decisions)
+    shares = {"dynamics": troll.seconds / total, "features": tfeat.seconds / total,
+              "reward_model": tpred.seconds / total}
     shares["other"] = 1.0 - sum(shares.values())
-    return {"decisions_per_s": decisions / total, "ms_per_decision": 1e3 * total / decisions,
-            "cpu_ms_per_decision": 1e3 * cpu / decisions, "shares": shares}
+    return shares
+
+
+def bench(dyn: DynamicsEnsemble, reward_model, states: np.ndarray, decisions: int, cfg: PlannerConfig,
+          task: str, rounds: int) -> dict:
+    """`rounds` alternations of the agent and `PlainCEM` over the same decisions, then the shares.
+
+    The ratio is agent CPU time / yardstick CPU time per round (median over rounds): both ran in the
+    same seconds, so what the machine's load does to one it does to the other.
+    """
+    term = success_termination(task)  # as make_policy builds the agents (Land: imagined rollouts end)
+    walls, cpus, plains = [], [], []
+    for _ in range(rounds):
+        agent = PetsAgent(dyn, reward_model, np.random.default_rng(0), cfg, threads=torch.get_num_threads(),
+                          termination=term)
+        plain = PlainCEM(dyn, reward_model, cfg, term)
+        warm_up(agent, states)
+        warm_up(plain, states)
+        wall, cpu = run_decisions(agent, states, decisions)
+        walls.append(wall)
+        cpus.append(cpu)
+        plains.append(run_decisions(plain, states, decisions)[1])
+    wall, cpu, plain = statistics.median(walls), statistics.median(cpus), statistics.median(plains)
+    return {"decisions_per_s": decisions / wall, "ms_per_decision": 1e3 * wall / decisions,
+            "cpu_ms_per_decision": 1e3 * cpu / decisions, "plain_cpu_ms_per_decision": 1e3 * plain / decisions,
+            "ratio_to_plain": statistics.median([c / p for c, p in zip(cpus, plains)]),
+            "shares": stage_shares(dyn, reward_model, states, max(20, decisions // 2), cfg, task)}
 
 
 def main() -> None:
@@ -148,6 +231,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1, help="torch threads while planning (the agent's default: 1)")
     ap.add_argument("--decisions", type=int, default=200)
     ap.add_argument("--propagation", default="ts1", choices=("ts1", "all"))
+    ap.add_argument("--rounds", type=int, default=3, help="alternations of the planner and the yardstick")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
 
@@ -171,15 +255,16 @@ def main() -> None:
     tree = random_tree(feats, 20, np.random.default_rng(0))
 
     load_before = os.getloadavg()[0]
-    res_oracle = bench(dyn, OracleReward(args.task), states, args.decisions, cfg, args.task)
-    res_tree = bench(dyn, tree, states, args.decisions, cfg, args.task)
+    res_oracle = bench(dyn, OracleReward(args.task), states, args.decisions, cfg, args.task, args.rounds)
+    res_tree = bench(dyn, tree, states, args.decisions, cfg, args.task, args.rounds)
     load_after = os.getloadavg()[0]
     print(f"1-min load average {load_before:.1f} before, {load_after:.1f} after ({os.cpu_count()} CPUs): "
           "other processes slow these figures down")
     for name, r in (("oracle", res_oracle), (f"tree ({tree.n_leaves} leaves, depth {tree.depth})", res_tree)):
         sh = ", ".join(f"{k} {100 * v:.0f}%" for k, v in r["shares"].items())
         print(f"{name:28s} {r['decisions_per_s']:7.1f} decisions/s  {r['ms_per_decision']:6.2f} ms/decision "
-              f"(CPU time {r['cpu_ms_per_decision']:.2f} ms)  ({sh})")
+              f"(CPU time {r['cpu_ms_per_decision']:.2f} ms = {r['ratio_to_plain']:.3f} of the plain CEM's "
+              f"{r['plain_cpu_ms_per_decision']:.1f})  ({sh})")
     summary = {
         "task": args.task,
         "threads": args.threads,
@@ -193,6 +278,11 @@ def main() -> None:
         "ms_per_decision_tree": round(res_tree["ms_per_decision"], 3),
         "cpu_ms_per_decision_oracle": round(res_oracle["cpu_ms_per_decision"], 3),
         "cpu_ms_per_decision_tree": round(res_tree["cpu_ms_per_decision"], 3),
+        "plain_cpu_ms_per_decision_oracle": round(res_oracle["plain_cpu_ms_per_decision"], 3),
+        "plain_cpu_ms_per_decision_tree": round(res_tree["plain_cpu_ms_per_decision"], 3),
+        "ratio_to_plain_oracle": round(res_oracle["ratio_to_plain"], 4),
+        "ratio_to_plain_tree": round(res_tree["ratio_to_plain"], 4),
+        "rounds": args.rounds,
         "shares_oracle": {k: round(v, 3) for k, v in res_oracle["shares"].items()},
         "shares_tree": {k: round(v, 3) for k, v in res_tree["shares"].items()},
         "tree_leaves": tree.n_leaves,

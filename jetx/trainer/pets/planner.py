@@ -45,6 +45,9 @@ from typing import Callable, Protocol
 import torch
 from torch import Tensor
 
+from jetx.trainer.pets.dynamics import DynamicsEnsemble
+from jetx.trainer.pets.fused_rollout import FusedRollout
+
 # Objective: action sequences [N, H, A] and the CEM iteration index -> returns [N].
 Objective = Callable[[Tensor, int], Tensor]
 
@@ -177,11 +180,6 @@ class CEMPlanner:
         """Forget the warm start (start of an episode)."""
         self._mean = torch.full((self.config.horizon, self.action_dim), self._mid)
 
-    @property
-    def warm_start(self) -> Tensor:
-        """The sampling mean the next decision starts from [H, A]."""
-        return self._mean
-
     @torch.inference_mode()
     def plan(self, objective: Objective) -> tuple[Tensor, PlanInfo]:
         """Run CEM on ``objective`` and return (first action [A], diagnostics); shifts the warm start.
@@ -246,9 +244,11 @@ class ModelObjective:
     given, is used instead: the same rewards from the time-major predicted states (`PetsAgent`'s passes
     them through `jetx.trainer.flight.features.trajectory_features`, which computes each state's part once).
 
-    With a dynamics model that has ``rollout(state, actions, member, generator)`` (`DynamicsEnsemble`)
-    the horizon is predicted by it (one buffer, the first layer's action part up front); otherwise by
-    H calls of ``step`` / ``step_all``.
+    With a `DynamicsEnsemble` the horizon is predicted by `jetx.trainer.pets.fused_rollout.FusedRollout`
+    (the same states as `DynamicsEnsemble.rollout`, with preallocated buffers and one kernel per step's
+    tail), or by its ``rollout`` when sampling the members' noise; with another model that has
+    ``rollout(state, actions, member, generator)`` by that; otherwise by H calls of ``step`` /
+    ``step_all``.
 
     ``termination_fn(states [H, ..., 37], next_states [H, ..., 37]) -> bool [H, ...]``, if given, is the
     task's success termination: the reward of every imagined step after the first flagged one is zero
@@ -271,6 +271,10 @@ class ModelObjective:
         self.config = config
         self.generator = generator
         self.state: Tensor | None = None
+        self._start_finite = True
+        self._fused = (
+            FusedRollout(dynamics) if isinstance(dynamics, DynamicsEnsemble) and not config.sample_dynamics else None
+        )
         self._discounts = (
             None if config.discount == 1.0 else config.discount ** torch.arange(config.horizon, dtype=torch.float32)
         )
@@ -278,14 +282,20 @@ class ModelObjective:
     def set_state(self, state: Tensor) -> None:
         """The state [37] planning starts from."""
         self.state = state
+        self._start_finite = bool(torch.isfinite(state).all())
 
-    def _rollout_time_major(self, actions: Tensor, member: int | None) -> Tensor:
-        """Predicted states [H + 1, N, 37] (one member) or [H + 1, E, N, 37] (member None: all)."""
+    def _rollout_time_major(self, actions: Tensor, member: int | None) -> tuple[Tensor, Tensor | None]:
+        """Predicted states [H + 1, N, 37] (one member) or [H + 1, E, N, 37] (member None: all), and
+        where the fused path ran, bool [N] or [E, N]: a predicted state of that candidate is not finite
+        (None: not checked yet). The fused path's states are a buffer reused by the next call."""
         assert self.state is not None, "set_state first"
+        if self._fused is not None:
+            traj, bad = self._fused(self.state, actions, member)
+            return traj, torch.from_numpy(bad).view(traj.shape[1:-1])
         noise = self.generator if self.config.sample_dynamics else None
         fast = getattr(self.dynamics, "rollout", None)
         if fast is not None:
-            return fast(self.state, actions, member, noise)
+            return fast(self.state, actions, member, noise), None
         n, horizon = actions.shape[0], actions.shape[1]
         if member is None:
             e = self.dynamics.n_members
@@ -295,17 +305,17 @@ class ModelObjective:
             for h in range(horizon):
                 s = self.dynamics.step_all(s, acts[:, :, h], noise)
                 states.append(s)
-            return torch.stack(states, dim=0)
+            return torch.stack(states, dim=0), None
         s = self.state.expand(n, self.state.shape[-1])
         states = [s]
         for h in range(horizon):
             s = self.dynamics.step(s, actions[:, h], member, noise)
             states.append(s)
-        return torch.stack(states, dim=0)
+        return torch.stack(states, dim=0), None
 
     def rollout(self, actions: Tensor, member: int | None) -> Tensor:
         """Predicted states [N, H + 1, 37] (one member) or [E, N, H + 1, 37] (member None: all)."""
-        return self._rollout_time_major(actions, member).movedim(0, -2)
+        return self._rollout_time_major(actions, member)[0].movedim(0, -2).clone()
 
     def __call__(self, actions: Tensor, iteration: int) -> Tensor:
         """Returns [N] of action sequences [N, H, A]; non-finite where a prediction diverged."""
@@ -313,7 +323,7 @@ class ModelObjective:
             member = int(torch.randint(self.dynamics.n_members, (1,), generator=self.generator))
         else:
             member = None
-        traj = self._rollout_time_major(actions, member)  # [H + 1, (E,) N, 37]
+        traj, bad = self._rollout_time_major(actions, member)  # [H + 1, (E,) N, 37]
         if self.trajectory_reward_fn is not None:
             r = self.trajectory_reward_fn(traj)  # [H, (E,) N]
         else:
@@ -325,9 +335,12 @@ class ModelObjective:
             r = r * self._discounts.view(-1, *(1,) * (r.dim() - 1))
         ret = r.sum(0)
         # a NaN state can still map to a finite reward (e.g. a tree sends NaN right): check the states too.
-        # max |x| over each candidate's states is finite exactly when all of them are (amax propagates
-        # NaN), and 0 * max is then +-0, else NaN (0 * inf = NaN): adding it marks exactly those returns
-        ret = ret + traj.abs().amax(dim=(0, -1)) * 0.0
+        if bad is not None:  # the fused rollout flagged them while predicting
+            ret = ret.masked_fill_(bad, math.nan) if self._start_finite else ret.fill_(math.nan)
+        else:
+            # max |x| over each candidate's states is finite exactly when all of them are (amax
+            # propagates NaN), and 0 * max is then +-0, else NaN (0 * inf = NaN): adding it marks them
+            ret = ret + traj.abs().amax(dim=(0, -1)) * 0.0
         if member is None:
             ret = ret.mean(0)  # expectation over members; one diverged member makes the candidate NaN
         return ret

@@ -21,9 +21,12 @@ from jetx.trainer.pets.dynamics import (
     read_weights_file,
     save_dynamics,
 )
+from jetx.trainer.pets.agent import PetsAgent
+from jetx.trainer.pets.fused_rollout import FusedRollout
 from jetx.trainer.pets.planner import CEMPlanner, ModelObjective, PlannerConfig, truncated_normal
 from jetx.trainer.pets.pretrain import PretrainConfig, Transitions, split_episodes, train_ensemble
 from jetx.trainer.flight.state import EJ_FWD, EJ_UP, RJ_FWD, RJ_UP, STATE_DIM
+from jetx.trainer.reward.models import OracleReward
 
 TINY = DynamicsConfig(n_members=3, hidden=16, n_hidden_layers=2)
 
@@ -671,3 +674,71 @@ def test_make_policy_gives_land_agents_the_touchdown_termination(trained_tiny):
     land = make_policy("oracle", "land", np.random.default_rng(0), dynamics=model)
     chase = make_policy("oracle", "chase", np.random.default_rng(0), dynamics=model)
     assert land.objective.termination_fn is passed_touchdown and chase.objective.termination_fn is None
+
+
+# --- the planner's fused rollout ------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def chase() -> DynamicsEnsemble:
+    return load_dynamics("chase")
+
+
+def _start(model: DynamicsEnsemble, k: int) -> torch.Tensor:
+    # a state inside the training range: the middle of the clamp range, horizontal positions at 0
+    lo, hi = model.state_low.clone(), model.state_high.clone()
+    mid = torch.where(torch.isfinite(lo) & torch.isfinite(hi), 0.5 * (lo + hi), torch.zeros_like(lo))
+    g = torch.Generator().manual_seed(k)
+    span = torch.where(torch.isfinite(hi - lo), hi - lo, torch.zeros_like(lo))
+    return mid + 0.1 * span * (torch.rand(STATE_DIM, generator=g) - 0.5)
+
+
+@pytest.mark.parametrize("member", [0, 3, None])
+@pytest.mark.parametrize("activation, bounded", [("silu", True), ("relu", True), ("relu", False)])
+def test_fused_rollout_is_bit_identical(chase, member, activation, bounded):
+    model = chase if (activation, bounded) == ("silu", True) else _variant(chase, activation, bounded)
+    fused = FusedRollout(model)
+    g = torch.Generator().manual_seed(1)
+    for k in range(3):  # the reused buffers give the same states call after call
+        s0 = _start(model, k)
+        actions = torch.rand(20, 10, 4, generator=g) * 2 - 1
+        with torch.inference_mode():
+            got, bad = fused(s0, actions, member)
+            ref = model.rollout(s0, actions, member)
+        assert torch.equal(got, ref)
+        assert not bad.any()
+
+
+def test_fused_rollout_flags_non_finite_candidates(chase):
+    fused = FusedRollout(chase)
+    actions = torch.zeros(6, 5, 4)
+    actions[2, 3] = float("nan")
+    with torch.inference_mode():
+        traj, bad = fused(_start(chase, 0), actions, 1)
+    assert bad.tolist() == [False, False, True, False, False, False]
+    assert torch.isnan(traj[4:, 2]).all() and torch.isfinite(traj[:, [0, 1, 3, 4, 5]]).all()
+    with torch.inference_mode():
+        _, bad = fused(_start(chase, 0), torch.zeros(6, 5, 4), None)
+    assert not bad.any()  # the flags are cleared for every call
+
+
+def test_agent_plans_the_same_actions_as_the_reference_rollout(chase):
+    # the whole planner on the fused path and on `DynamicsEnsemble.rollout`: identical decisions
+    cfg = PlannerConfig(iterations=4)
+    agents = [PetsAgent(chase, OracleReward("chase"), np.random.default_rng(7), cfg) for _ in range(2)]
+    agents[1].objective._fused = None  # the reference path
+    states = [np.asarray(_start(chase, k), dtype=np.float64) for k in range(4)]
+    for s in states:
+        a, b = agents[0].act(s), agents[1].act(s)
+        assert np.array_equal(a, b)
+        assert agents[0].last_info.best_return == agents[1].last_info.best_return
+
+
+def test_objective_rollout_is_a_copy_of_the_reused_buffer(chase):
+    agent = PetsAgent(chase, OracleReward("chase"), np.random.default_rng(0), PlannerConfig())
+    agent.objective.set_state(_start(chase, 0))
+    first = agent.objective.rollout(torch.zeros(20, 10, 4), 0)
+    agent.objective.rollout(torch.ones(20, 10, 4), 0)
+    with torch.inference_mode():
+        ref = chase.rollout(_start(chase, 0), torch.zeros(20, 10, 4), 0).movedim(0, -2)
+    assert torch.equal(first, ref)

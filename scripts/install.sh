@@ -54,6 +54,10 @@ extras="test"
 if [ "${JETX_NO_RAY:-0}" != 1 ]; then extras="test,cluster"; fi
 "$PY" -m pip install -q -e ".[$extras]"
 
+# Compile the numba kernels into numba's cache now, so the first `jetx fit` / `jetx train` does not sit
+# ~30 s compiling; a failure (no writable cache, say) only means the first run compiles them itself.
+"$PY" scripts/warm_numba.py || echo "jetx install: numba warm-up failed; the first fit will compile its kernels" >&2
+
 # .venv is where the README's commands find the environment: a link to the active one, if that was used.
 if [ "$VENV" != "$ROOT/.venv" ]; then
   if [ -L "$ROOT/.venv" ] || [ ! -e "$ROOT/.venv" ]; then

@@ -95,6 +95,7 @@ class _Buffers:
     def _allocate(self, horizon: int, lead: tuple[int, ...], hidden: int) -> None:
         self.out = torch.empty((horizon + 1, *lead, STATE_DIM))
         self.pre = torch.empty((horizon, *lead, hidden))
+        self.pres = self.pre.unbind(0)
         self.h = (torch.empty((*lead, hidden)), torch.empty((*lead, hidden)))
         self.bad = np.zeros(int(np.prod(lead)), dtype=np.bool_)
         self.steps = self.out.unbind(0)
@@ -168,17 +169,17 @@ class FusedRollout:
         hidden_layers = list(zip(bs[1:-1], ws[1:-1]))
         b_last, w_last = bs[-1], ws[-1]
         h0, h1 = buf.h
-        steps, rows, axes, bad = buf.steps, buf.rows, self._axes, buf.bad
+        steps, pres, rows, axes, bad = buf.steps, buf.pres, buf.rows, self._axes, buf.bad
         for h in range(horizon):
             s = steps[h]
             if fused:
-                torch._addmm_activation(buf.pre[h], s, w_state, out=h0)
+                torch._addmm_activation(pres[h], s, w_state, out=h0)
                 x, y = h0, h1
                 for b, w in hidden_layers:
                     torch._addmm_activation(b, x, w, out=y)
                     x, y = y, x
             else:
-                x = act(buf.pre[h].baddbmm_(s, w_state) if batched else buf.pre[h].addmm_(s, w_state))
+                x = act(pres[h].baddbmm_(s, w_state) if batched else pres[h].addmm_(s, w_state))
                 y = h0
                 for b, w in hidden_layers:
                     act(mm(b, x, w, out=y))

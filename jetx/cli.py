@@ -274,15 +274,13 @@ def explain_cmd(
 ) -> None:
     """Explain a reward tree: summary, leaf trace (--leaf), leaf comparison (--compare), trajectory story
     (--traj), one timestep (--traj --t) and its counterfactuals (--counterfactual)."""
-    from jetx.explain.command import explain_command
+    from jetx.commands.explain import explain_command
 
     if as_json and markdown:
         raise JetxError("choose one of --json and --markdown")
     fmt = "json" if as_json else "markdown" if markdown else "text"
-    typer.echo(explain_command(
-        target, update=update, leaf=leaf, compare=compare, traj=traj, t=t, counterfactual=counterfactual,
-        trajectories=trajectories, preferences=preferences, task=task, fmt=fmt, max_changes=max_changes,
-    ))
+    explain_command(target, update=update, leaf=leaf, compare=compare, traj=traj, t=t, counterfactual=counterfactual,
+                    trajectories=trajectories, preferences=preferences, task=task, fmt=fmt, max_changes=max_changes)
 
 
 @app.command("verify")
@@ -299,10 +297,10 @@ def verify_cmd(
     """Exactly what a reward tree rewards over a region of feature space: the leaves meeting it, the reward
     range inside and outside, whether every reward inside is below (above) every reward outside, and the
     share of training timesteps there."""
-    from jetx.explain.verify import verify_command
+    from jetx.commands.explain import verify_command
 
-    typer.echo(verify_command(target, conditions, update=update, trajectories=trajectories,
-                              preferences=preferences, fmt="json" if as_json else "text"))
+    verify_command(target, conditions, update=update, trajectories=trajectories, preferences=preferences,
+                   fmt="json" if as_json else "text")
 
 
 # --- tree diagrams and reports --------------------------------------------------------------------

@@ -10,12 +10,14 @@ Modules, one job each:
 * `story`: `story`, a trajectory as a nested program (paper Figure 7c);
 * `counterfactual`: `explain_step`, the smallest change that would have earned a timestep more reward;
 * `summary`: `tree_summary`, rules, feature usage and the oracle's features;
-* `command`: `explanation` / `render` / `explain_command`, what `jetx explain` calls.
+* `terms`: a leaf's reward term by term (constant or linear), with units and clip ranges;
+* `verify`: exact reward ranges over regions of feature space (`jetx verify`);
+* `command`: `explanation` / `render`, what `jetx explain` (`jetx.commands.explain`) calls.
 
 Every report has `to_text()`, `to_markdown()` and `to_dict()`.
 """
 
-from jetx.explain.command import explain_command, explanation, render
+from jetx.explain.command import explanation, render
 from jetx.explain.compare import LeafComparison, compare_leaves
 from jetx.explain.counterfactual import StepExplanation, explain_step
 from jetx.explain.graph import preference_graph
@@ -26,6 +28,6 @@ from jetx.explain.summary import TreeSummary, tree_summary
 
 __all__ = [
     "ExplainSource", "LeafComparison", "LeafTrace", "StepExplanation", "Story", "TreeSummary",
-    "compare_leaves", "explain_command", "explain_step", "explanation", "leaf_trace", "load_files",
+    "compare_leaves", "explain_step", "explanation", "leaf_trace", "load_files",
     "load_run_source", "load_source", "preference_graph", "render", "source_from_arrays", "story", "tree_summary",
 ]

@@ -16,7 +16,7 @@ from jetx.explain import (
     tree_summary,
 )
 from jetx.explain import leaf as leaf_mod
-from jetx.explain.command import _plain
+from jetx.jsonable import to_jsonable as _plain
 from jetx.explain.counterfactual import reach_leaf
 from jetx.explain.graph import record
 from jetx.explain.render import id_ranges

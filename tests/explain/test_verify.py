@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import itertools
 import json
-import math
 
 import numpy as np
 import pytest
@@ -14,29 +13,7 @@ from jetx.cli import main
 from jetx.errors import JetxError
 from jetx.explain.verify import OPERATORS, parse_region, verify_tree
 from jetx.trainer.reward.tree import LeafProvenance, RewardTree
-
-NAMES = ["f0", "f1", "f2"]
-
-
-def random_tree(rng: np.random.Generator, max_depth: int = 4) -> RewardTree:
-    """A random tree on 3 features with thresholds k + 0.5 (k in 0..4) and small integer rewards (ties
-    between leaves happen, and paths may test one feature twice, even inconsistently)."""
-    feature, threshold, left, right, value = [], [], [], [], []
-
-    def grow(depth: int) -> int:
-        node = len(feature)
-        feature.append(-1), threshold.append(math.nan), left.append(-1), right.append(-1)
-        value.append(float(rng.integers(-3, 4)))
-        if depth < max_depth and rng.random() < 0.7:
-            feature[node] = int(rng.integers(0, 3))
-            threshold[node] = float(rng.integers(0, 5)) + 0.5
-            left[node] = grow(depth + 1)
-            right[node] = grow(depth + 1)
-        return node
-
-    grow(0)
-    return RewardTree(NAMES, feature, threshold, left, right, value)
-
+from random_trees import NAMES, random_tree
 
 def random_conditions(rng: np.random.Generator) -> list[str]:
     out = []

@@ -24,6 +24,7 @@ import numpy as np
 
 from jetx.explain.render import markdown_table, signed, text_table
 from jetx.explain.source import ExplainSource
+from jetx.explain.terms import formula_text
 from jetx.trainer.reward.tree import Condition
 
 MAX_ROWS = 20  # preferences listed in text/Markdown (JSON lists all)
@@ -85,6 +86,8 @@ class LeafComparison:
     g_median: float | None
     header: str
     notes: list[str] = field(default_factory=list)
+    formula_a: str | None = None  # a linear leaf's reward with its slopes' clip ranges and units
+    formula_b: str | None = None
 
     @property
     def won_a(self) -> int:
@@ -138,6 +141,7 @@ class LeafComparison:
             "leaves": [self.leaf_a, self.leaf_b],
             "rewards": [self.reward_a, self.reward_b],
             "rules": [[str(c) for c in self.rule_a], [str(c) for c in self.rule_b]],
+            "formulas": [self.formula_a, self.formula_b],
             "only_a": self.only_a,
             "only_b": self.only_b,
             "n_both": self.n_both,
@@ -154,9 +158,10 @@ class LeafComparison:
 
     def _summary_lines(self) -> list[str]:
         a, b = self.leaf_a, self.leaf_b
+        with_formula = lambda rule, formula: _conj(rule) + (f"; reward = {formula}" if formula else "")
         lines = [
-            f"leaf {a}: {_conj(self.rule_a)}",
-            f"leaf {b}: {_conj(self.rule_b)}",
+            f"leaf {a}: {with_formula(self.rule_a, self.formula_a)}",
+            f"leaf {b}: {with_formula(self.rule_b, self.formula_b)}",
             f"training trajectories visiting leaf {a} but not leaf {b}: {_ids(self.only_a)}; "
             f"leaf {b} but not leaf {a}: {_ids(self.only_b)}; both: {self.n_both}",
         ]
@@ -213,8 +218,8 @@ class LeafComparison:
     def to_text(self) -> str:
         """Plain text for a terminal."""
         lines = [
-            f"why does leaf {self.leaf_a} score {signed(self.reward_a)} and leaf {self.leaf_b} "
-            f"{signed(self.reward_b)}?   [{self.header}]"
+            f"why does leaf {self.leaf_a} score {self._score(self.reward_a, self.formula_a)} and leaf {self.leaf_b} "
+            f"{self._score(self.reward_b, self.formula_b)}?   [{self.header}]"
         ]
         lines += [f"  {s}" for s in self._summary_lines()]
         if self.preferences:
@@ -229,10 +234,15 @@ class LeafComparison:
         lines += [f"note: {n}" for n in self.notes]
         return "\n".join(lines)
 
+    @staticmethod
+    def _score(reward: float, formula: str | None) -> str:
+        return signed(reward) + (" on average" if formula else "")
+
     def to_markdown(self) -> str:
         """Markdown for reports."""
         lines = [
-            f"### Leaf {self.leaf_a} ({signed(self.reward_a)}) vs leaf {self.leaf_b} ({signed(self.reward_b)})",
+            f"### Leaf {self.leaf_a} ({self._score(self.reward_a, self.formula_a)}) vs leaf {self.leaf_b} "
+            f"({self._score(self.reward_b, self.formula_b)})",
             "", f"*{self.header}*", "",
         ]
         lines += [f"- {s}" for s in self._summary_lines()] + [""]
@@ -301,4 +311,6 @@ def compare_leaves(source: ExplainSource, leaf_a: int, leaf_b: int) -> LeafCompa
         rule_a=tree.simplified_rule(leaf_a), rule_b=tree.simplified_rule(leaf_b),
         only_a=sorted(only_a), only_b=sorted(only_b), n_both=len(va & vb), preferences=rows,
         g_median=g_median, header=source.header(), notes=list(source.notes),
+        formula_a=formula_text(tree, leaf_a) if tree.is_linear(leaf_a) else None,
+        formula_b=formula_text(tree, leaf_b) if tree.is_linear(leaf_b) else None,
     )

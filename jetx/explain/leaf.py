@@ -16,10 +16,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from jetx.explain.graph import preference_graph, record
 from jetx.explain.render import markdown_table, pct, signed, text_table
 from jetx.explain.source import ExplainSource
-from jetx.trainer.reward.export import leaf_text
+from jetx.explain.terms import SlopeTerm, formula_text, slope_terms
 from jetx.trainer.reward.tree import Condition
 
 # A leaf is flagged fragile when its reward rests on one trajectory or on fewer timesteps than this:
@@ -27,6 +29,27 @@ from jetx.trainer.reward.tree import Condition
 FRAGILE_MIN_STEPS = 5
 # ... and flagged as dominated when one trajectory holds at least this share of its timesteps.
 DOMINANT_SHARE = 0.8
+MAX_ROWS = 20  # trajectories listed in the text form (the JSON lists all)
+
+
+@dataclass
+class TermUse:
+    """One slope term of a linear leaf and what it added to the reward on the leaf's training timesteps."""
+
+    term: SlopeTerm
+    mean: float | None  # mean reward the term added (None without per-step data)
+    low: float | None  # lowest and highest reward it added there
+    high: float | None
+
+    def row(self) -> list[str]:
+        t = self.term
+        ends = sorted(float(t.value(v)) for v in (t.low, t.high))
+        return [t.feature, f"{t.slope:+.3g}" + (f" per {t.unit}" if t.unit else ""), t.clip_text().split(" ", 1)[1],
+                f"{signed(ends[0])}..{signed(ends[1])}", signed(self.mean),
+                "-" if self.low is None else f"{signed(self.low)}..{signed(self.high)}"]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**self.term.to_dict(), "mean_on_data": self.mean, "low_on_data": self.low, "high_on_data": self.high}
 
 
 @dataclass
@@ -65,7 +88,9 @@ class LeafTrace:
     header: str
     notes: list[str] = field(default_factory=list)
     fitted: str | None = None  # how the reward was fitted when not by eq. reward_prediction (jetx recipe)
-    formula: str | None = None  # a linear leaf's reward, e.g. '2.1 - 0.03 x dist (dist 20..80)'
+    formula: str | None = None  # a linear leaf's reward, e.g. '2.1 - 0.03 x dist  (dist 20..80 u)'
+    terms: list[TermUse] = field(default_factory=list)  # a linear leaf's slope terms, with their use
+    reward_range: tuple[float, float] | None = None  # a linear leaf's lowest and highest reward
 
     @property
     def residual(self) -> float | None:
@@ -91,21 +116,42 @@ class LeafTrace:
             "notes": self.notes,
             "fitted": self.fitted,
             "formula": self.formula,
+            "terms": [u.to_dict() for u in self.terms],
+            "reward_range": None if self.reward_range is None else list(self.reward_range),
         }
 
-    def _rows(self) -> list[list[str]]:
-        return [
-            [
-                str(c.traj), str(c.n_steps), pct(c.share), signed(c.g), str(c.length), signed(c.per_step),
-                signed(c.contribution), signed(c.reward_without), f"{c.wins}/{c.losses}",
-            ]
-            for c in self.contributions
-        ]
+    def _header(self) -> list[str]:
+        if self.fitted is not None:  # no equation to decompose: the columns of eq. reward_prediction are empty
+            return ["traj", "steps", "share", "g", "T", "won/lost"]
+        return ["traj", "steps", "share", "g", "T", "g/T", "contribution", "without it", "won/lost"]
 
-    _HEADER = ["traj", "steps", "share", "g", "T", "g/T", "contribution", "without it", "won/lost"]
+    def _rows(self, limit: int | None = None) -> list[list[str]]:
+        rows = []
+        for c in self.contributions[:limit]:
+            eq = [] if self.fitted is not None else [signed(c.per_step), signed(c.contribution),
+                                                     signed(c.reward_without)]
+            rows.append([str(c.traj), str(c.n_steps), pct(c.share), signed(c.g), str(c.length), *eq,
+                         f"{c.wins}/{c.losses}"])
+        return rows
+
+    def _more_line(self) -> list[str]:
+        n = len(self.contributions) - MAX_ROWS
+        return [f"  ... {n} more trajector{'y' if n == 1 else 'ies'} (--json lists all)"] if n > 0 else []
 
     def _reward_text(self) -> str:
-        return signed(self.reward) if self.formula is None else f"{self.formula}, mean {signed(self.reward)}"
+        if self.formula is None:
+            return signed(self.reward)
+        lo, hi = self.reward_range or (self.reward, self.reward)
+        return f"= {self.formula}; from {signed(lo)} to {signed(hi)}, mean {signed(self.reward)}"
+
+    def _term_lines(self) -> list[str]:
+        if not self.terms:
+            return []
+        lines = [f"slope terms (reward = {signed(self.reward)}, the leaf's mean, + the sum of these; "
+                 "'on data': over the leaf's training timesteps):"]
+        lines += text_table(["feature", "slope", "clipped to", "reward at low..high", "mean on data", "range on data"],
+                            [u.row() for u in self.terms])
+        return lines
 
     def _equation_line(self) -> str:
         n = len(self.contributions)
@@ -135,9 +181,10 @@ class LeafTrace:
         lines.append(f"rule: {_conj(self.rule)}")
         if [str(c) for c in self.path] != [str(c) for c in self.rule]:
             lines.append(f"path: {' -> '.join(str(c) for c in self.path)}")
+        lines += self._term_lines()
         lines.append(self._equation_line())
         if self.contributions:
-            lines += text_table(self._HEADER, self._rows())
+            lines += text_table(self._header(), self._rows(MAX_ROWS)) + self._more_line()
         lines.append("  " + self._check_line())
         lines += [f"fragile: {reason}" for reason in self.fragile]
         lines += [f"note: {n}" for n in self.notes]
@@ -149,9 +196,14 @@ class LeafTrace:
                  f"*{self.header}*", "", f"Rule: `{_conj(self.rule)}`", ""]
         if [str(c) for c in self.path] != [str(c) for c in self.rule]:
             lines += [f"Path: `{' -> '.join(str(c) for c in self.path)}`", ""]
+        if self.terms:
+            terms = self._term_lines()
+            lines += [terms[0][0].upper() + terms[0][1:], ""]
+            lines += markdown_table(["feature", "slope", "clipped to", "reward at low..high", "mean on data",
+                                     "range on data"], [u.row() for u in self.terms]) + [""]
         lines += [self._equation_line().replace("eq. reward_prediction", "Eq. `reward_prediction`"), ""]
         if self.contributions:
-            lines += markdown_table(self._HEADER, self._rows()) + [""]
+            lines += markdown_table(self._header(), self._rows()) + [""]
         lines.append(self._check_line())
         lines += ["", *[f"**Fragile:** {reason}" for reason in self.fragile]] if self.fragile else []
         lines += ["", *[f"> note: {n}" for n in self.notes]] if self.notes else []
@@ -200,8 +252,23 @@ def leaf_trace(source: ExplainSource, leaf: int) -> LeafTrace:
         leaf=leaf, n_leaves=tree.n_leaves, reward=tree.leaf_reward(leaf), rule=tree.simplified_rule(leaf),
         path=tree.rule(leaf), total_steps=N, contributions=contribs,
         contribution_sum=total, fragile=fragility(visits, by_equation=fitted is None), header=source.header(),
-        notes=list(source.notes), fitted=fitted, formula=leaf_text(tree, leaf)[2:] if tree.is_linear(leaf) else None,
+        notes=list(source.notes), fitted=fitted, formula=formula_text(tree, leaf) if tree.is_linear(leaf) else None,
+        terms=term_uses(source, leaf), reward_range=tree.leaf_reward_range(leaf) if tree.is_linear(leaf) else None,
     )
+
+
+def term_uses(source: ExplainSource, leaf: int) -> list[TermUse]:
+    """Each slope term of `leaf` with the reward it added over the leaf's training timesteps."""
+    terms = slope_terms(source.tree, leaf)
+    if not terms or not source.has_data:
+        return [TermUse(t, None, None, None) for t in terms]
+    rows = (source.leaves == leaf) & np.isin(source.traj, source.train_ids)
+    out = []
+    for t in terms:
+        added = t.value(source.X[rows, t.index])
+        out.append(TermUse(t, *((float(np.mean(added)), float(added.min()), float(added.max())) if added.size
+                                else (None, None, None))))
+    return out
 
 
 def fitted_rewards(tree: Any) -> str | None:

@@ -30,6 +30,7 @@ import numpy as np
 
 from jetx.explain.render import markdown_table, signed, step_range
 from jetx.explain.source import ExplainSource
+from jetx.explain.terms import formula_text
 from jetx.trainer.reward.tree import Condition
 
 INDENT = "  "
@@ -47,7 +48,7 @@ class Segment:
     rule: list[Condition]  # the same, simplified (one bound per feature side)
     reward: float  # per step (for a linear leaf: the mean over the segment's steps)
     oracle_total: float | None
-    formula: str | None = None  # a linear leaf's reward, e.g. '2.1 - 0.03 x dist'
+    formula: str | None = None  # a linear leaf's reward, e.g. '= 2.1 - 0.03 x dist  (dist 20..80 u)'
     step_total: float | None = None  # a linear leaf's summed rewards over the segment
 
     @property
@@ -245,7 +246,7 @@ def story(source: ExplainSource, traj_id: int) -> Story:
         formula = step_total = None
         reward = float(tree.value[node])
         if tree.is_linear(leaf):
-            formula = tree.leaf_formula(leaf)
+            formula = "= " + formula_text(tree, leaf)
             step_total = float(np.sum(tree.predict(source.X[rows[r0 : r1 + 1]])))
             reward = step_total / (r1 - r0 + 1)
         segs.append(Segment(

@@ -15,6 +15,7 @@ import numpy as np
 
 from jetx.explain.leaf import fitted_rewards, fragility
 from jetx.explain.source import ExplainSource
+from jetx.explain.terms import SlopeTerm, slope_terms
 from jetx.trainer.reward.tree import format_threshold
 from jetx.trainer.reward.export import export_text
 
@@ -49,7 +50,7 @@ class TreeSummary:
     depth: int
     rules_text: str
     splits: list[SplitUsage]
-    feature_order: list[str]  # features used by the tree, first use first
+    feature_order: list[str]  # features used by the tree (split or slope), splits' first use first
     oracle_features: list[str] | None  # None when the task (or its oracle) is unknown
     task: str | None
     n_train_traj: int
@@ -62,14 +63,30 @@ class TreeSummary:
     n_corr_steps: int
     header: str
     notes: list[str] = field(default_factory=list)
+    slopes: dict[str, list[tuple[int, SlopeTerm]]] = field(default_factory=dict)  # feature -> (leaf, term)
 
     def usage(self) -> dict[str, dict[str, Any]]:
-        """feature -> {splits, timesteps}: how often and on how much data the tree uses it."""
+        """feature -> {splits, timesteps, slopes}: how often and on how much data the tree splits on it,
+        and (only for features with slopes) the leaves whose reward has a slope on it, with the slope, its
+        unit and clip range."""
         out: dict[str, dict[str, Any]] = {}
         for name in self.feature_order:
             mine = [s for s in self.splits if s.feature == name]
             out[name] = {"splits": len(mine), "timesteps": int(sum(s.n_steps for s in mine))}
+            if name in self.slopes:
+                out[name]["slopes"] = [{"leaf": leaf, **t.to_dict()} for leaf, t in self.slopes[name]]
         return out
+
+    def _slope_line(self, name: str) -> str | None:
+        terms = self.slopes.get(name, [])
+        if not terms:
+            return None
+        lo, hi = min(t.low for _, t in terms), max(t.high for _, t in terms)
+        unit = terms[0][1].unit
+        per = f" per {unit}" if unit else ""
+        slopes = ", ".join(f"{t.slope:+.3g}" for _, t in terms)
+        return (f"slope in leaf{'s' * (len(terms) != 1)} {', '.join(str(leaf) for leaf, _ in terms)}: "
+                f"{slopes}{per}, clipped within {format_threshold(lo)}..{format_threshold(hi)}{' ' + unit if unit else ''}")
 
     def agreement(self) -> dict[str, list[str]] | None:
         """Features used by both, only by the oracle, only by the tree (None without an oracle)."""
@@ -109,8 +126,11 @@ class TreeSummary:
             lines.append(f"  {code(name)}: {u['splits']} split{'s' * (u['splits'] != 1)}, {u['timesteps']} timesteps")
             for s in (s for s in self.splits if s.feature == name):
                 lines.append(f"    {code(s.rule())}: {s.n_left} | {s.n_right}  (node {s.node}, depth {s.depth})")
+            slope = self._slope_line(name)
+            if slope:
+                lines.append(f"    {slope}")
         if not self.feature_order:
-            lines.append("  (none: the tree is a single leaf)")
+            lines.append("  (none: the tree is a single constant leaf)")
         agree = self.agreement()
         lines.append("")
         if agree is None:
@@ -119,7 +139,7 @@ class TreeSummary:
         else:
             lines.append(f"oracle ({self.task}) uses: {', '.join(code(f) for f in self.oracle_features or [])}")
             lines.append(f"  used by both tree and oracle: {_names(agree['both'], code)}")
-            lines.append(f"  oracle features the tree never splits on: {_names(agree['oracle_only'], code)}")
+            lines.append(f"  oracle features the tree never uses (no split, no slope): {_names(agree['oracle_only'], code)}")
             lines.append(f"  tree features the oracle does not use (possible causal confusion): "
                          f"{_names(agree['tree_only'], code)}")
         if self.correlation is not None:
@@ -210,12 +230,17 @@ def tree_summary(source: ExplainSource) -> TreeSummary:
         n_corr = int(mask.sum())
         if n_corr > 1 and np.std(pred) > 0 and np.std(orc) > 0:
             corr = float(np.corrcoef(pred, orc)[0, 1])
+    slopes: dict[str, list[tuple[int, SlopeTerm]]] = {}
+    for leaf in tree.leaves():
+        for term in slope_terms(tree, leaf):
+            slopes.setdefault(term.feature, []).append((leaf, term))
+    used = tree.used_features()
     loss = tree.fit_info.get("loss_01")
     return TreeSummary(
         n_leaves=tree.n_leaves, depth=tree.depth, rules_text=export_text(tree), splits=splits,
-        feature_order=tree.used_features(), oracle_features=_oracle_features(source.task), task=source.task,
+        feature_order=used + [f for f in slopes if f not in used], oracle_features=_oracle_features(source.task), task=source.task,
         n_train_traj=len(source.train_ids), n_train_steps=int(counts[0]), n_prefs=len(source.prefs),
         g_origin=source.g_origin, loss_01=float(loss) if isinstance(loss, (int, float)) else None,
         fragile=fragile, correlation=corr, n_corr_steps=n_corr if corr is not None else 0,
-        header=source.header(), notes=list(source.notes),
+        header=source.header(), notes=list(source.notes), slopes=slopes,
     )

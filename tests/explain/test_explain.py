@@ -515,12 +515,22 @@ def test_fitted_and_linear_leaves_are_explained_as_such():
     text = tr.to_text()
     assert "fitted jointly to the preferences" in text and "ridge 0.01" in text
     assert tr.contribution_sum is None and tr.residual is None
-    assert "reward -6.25 + 0.1 x dist (dist 80..85), mean +2.00" in text
+    assert "reward = -6.25 + 0.1 x dist  (dist 80..85); from +1.75 to +2.25, mean +2.00" in text
+    # the slope term and what it added on the leaf's timesteps (dist 80 and 85: -0.25 and +0.25)
+    assert [u.term.feature for u in tr.terms] == ["dist"]
+    assert (tr.terms[0].mean, tr.terms[0].low, tr.terms[0].high) == pytest.approx((0.0, -0.25, 0.25))
+    assert "g/T" not in text and "without it" not in text  # no columns of '-' for a fitted leaf
+    assert tr.to_dict()["terms"][0]["slope"] == 0.1
+    # the summary counts the slope feature as used, the comparison shows the formula
+    sm = tree_summary(s)
+    assert "slopes" in sm.usage()["dist"] and "slope in leaf 4: +0.1, clipped within 80..85" in sm.to_text()
+    cmp = compare_leaves(s, 4, 1)
+    assert "reward = -6.25 + 0.1 x dist  (dist 80..85)" in cmp.to_text() and "+2.00 on average" in cmp.to_text()
     # trajectory 10 flies leaf 4 at dist 80 and 85: rewards 1.75 and 2.25, summed 4.0
     st = story(s, 10)
     seg = st.segments[0]
-    assert seg.leaf == 4 and seg.formula == "-6.25 + 0.1 x dist" and seg.total == pytest.approx(4.0)
-    assert "reward -6.25 + 0.1 x dist: mean +2.00 x 2 = +4.00" in st.to_text()
+    assert seg.leaf == 4 and seg.formula == "= -6.25 + 0.1 x dist  (dist 80..85)" and seg.total == pytest.approx(4.0)
+    assert "reward = -6.25 + 0.1 x dist  (dist 80..85): mean +2.00 x 2 = +4.00" in st.to_text()
     assert st.predicted_return == pytest.approx(float(np.sum(s.tree.predict(s.X[s.rows(10)]))))
     # counterfactuals compare predicted rewards at the changed point
     ex = explain_step(s, 10, 0)

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from jetx.errors import JetxError
-from jetx.explain.render import signed
+from jetx.explain.render import oracle_note, signed
 from jetx.explain.source import ExplainSource
 from jetx.explain.terms import SlopeTerm, metres_per_unit, slope_terms
 from jetx.trainer.reward.tree import Condition, format_threshold
@@ -146,10 +146,8 @@ class StepExplanation:
         return text
 
     def _title(self) -> str:
-        text = f"trajectory {self.traj}, t = {self.t}: leaf {self.leaf}, reward {signed(self.reward)}"
-        if self.oracle is not None:
-            text += f" (oracle {signed(self.oracle)})"
-        return text
+        return f"trajectory {self.traj}, t = {self.t}: leaf {self.leaf}, reward {signed(self.reward)}" + \
+            oracle_note(self.oracle)
 
     def _path_text(self) -> str:
         if not self.path:

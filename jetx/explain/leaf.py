@@ -99,23 +99,13 @@ class LeafTrace:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form with every number at full precision."""
+        plain = {key: getattr(self, key) for key in ("leaf", "n_leaves", "reward", "total_steps")}
         return {
-            "kind": "leaf_trace",
-            "source": self.header,
-            "leaf": self.leaf,
-            "n_leaves": self.n_leaves,
-            "reward": self.reward,
-            "rule": [_cond(c) for c in self.rule],
-            "path": [_cond(c) for c in self.path],
-            "total_steps": self.total_steps,
-            "n_trajectories": len(self.contributions),
-            "contributions": [c.to_dict() for c in self.contributions],
-            "contribution_sum": self.contribution_sum,
-            "residual": self.residual,
-            "fragile": self.fragile,
-            "notes": self.notes,
-            "fitted": self.fitted,
-            "formula": self.formula,
+            "kind": "leaf_trace", "source": self.header, **plain,
+            "rule": [_cond(c) for c in self.rule], "path": [_cond(c) for c in self.path],
+            "n_trajectories": len(self.contributions), "contributions": [c.to_dict() for c in self.contributions],
+            "contribution_sum": self.contribution_sum, "residual": self.residual, "fragile": self.fragile,
+            "notes": self.notes, "fitted": self.fitted, "formula": self.formula,
             "terms": [u.to_dict() for u in self.terms],
             "reward_range": None if self.reward_range is None else list(self.reward_range),
         }

@@ -19,6 +19,11 @@ def signed(value: float | None, digits: int = REWARD_DIGITS) -> str:
     return f"{value:+.{digits}f}"
 
 
+def oracle_note(value: float | None, sep: str = " ") -> str:
+    """' (oracle -9.40)' after a predicted reward or return; '' when the oracle's is unknown."""
+    return "" if value is None else f"{sep}(oracle {signed(value)})"
+
+
 def pct(share: float) -> str:
     """A share in [0, 1] as '42.9%'."""
     return f"{100.0 * share:.1f}%"

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from jetx.explain.render import markdown_table, signed, step_range
+from jetx.explain.render import markdown_table, oracle_note, signed, step_range
 from jetx.explain.source import ExplainSource
 from jetx.explain.terms import formula_text
 from jetx.trainer.reward.tree import Condition
@@ -128,10 +128,7 @@ class Story:
             text += f"{seg.formula}: mean {signed(seg.reward)} x {seg.steps}"
         else:
             text += f"{signed(seg.reward)} x {seg.steps}"
-        text += f" = {signed(seg.total)}"
-        if seg.oracle_total is not None:
-            text += f"  (oracle {signed(seg.oracle_total)})"
-        return text
+        return text + f" = {signed(seg.total)}" + oracle_note(seg.oracle_total, "  ")
 
     def _title(self) -> str:
         bits = [self.task] if self.task else []
@@ -144,10 +141,7 @@ class Story:
         return text
 
     def _return_line(self) -> str:
-        text = f"return {signed(self.predicted_return)}"
-        if self.oracle_return is not None:
-            text += f" (oracle {signed(self.oracle_return)})"
-        return text
+        return f"return {signed(self.predicted_return)}" + oracle_note(self.oracle_return)
 
     def _extremes_line(self) -> str | None:
         if len(set(s.reward for s in self.segments)) < 2:

@@ -318,10 +318,9 @@ def tree_cmd(
     ),
 ) -> None:
     """Draw a reward tree with Graphviz: rules, leaf rewards and counts, coloured by reward."""
-    from jetx.viz.trees import render_tree
+    from jetx.commands.pictures import tree_command
 
-    result = render_tree(source, out, update=update, features=features)
-    typer.echo(result if out is None else f"wrote {result}")
+    tree_command(source, out, update=update, features=features)
 
 
 @app.command("report")
@@ -339,11 +338,9 @@ def report_cmd(
     window: int = typer.Option(1, "--window", min=1, max=MAX_EPISODES, help="Sliding window of the learning-curve medians, in episodes."),
 ) -> None:
     """Write one self-contained HTML report (offline plotly) of one or several runs."""
-    from jetx.viz.report import build_report
+    from jetx.commands.pictures import report_command
 
-    path = build_report(runs, out, traj=traj or [], features=features, series=series, update=update,
-                        window=window)
-    typer.echo(f"wrote {path}")
+    report_command(runs, out, traj=traj or [], features=features, series=series, update=update, window=window)
 
 
 # --- 3D viewers -----------------------------------------------------------------------------------

@@ -41,16 +41,33 @@ class RewardScale:
 
     @classmethod
     def from_values(cls, values: Iterable[float]) -> "RewardScale":
-        """The scale spanning `values` (a single value gets a unit-wide range around it)."""
+        """The scale spanning `values`.
+
+        Values within a billionth of the largest magnitude of 0 count as 0 (a fit's round-off, such as
+        2.4e-15, is not a reward). When every value is the same (a one-leaf constant tree), the scale is
+        symmetric about 0 through it (-1..+1 when it is 0), so the legend reads round numbers and the
+        colour says the sign.
+        """
         arr = np.asarray(list(values), dtype=np.float64)
         arr = arr[np.isfinite(arr)]
         if arr.size == 0:
             return cls(-1.0, 1.0, 0.0)
+        tiny = 1e-9 * max(1.0, float(np.max(np.abs(arr))))
+        arr = np.where(np.abs(arr) <= tiny, 0.0, arr)
         lo, hi = float(arr.min()), float(arr.max())
-        if hi - lo < 1e-12:
-            return cls(lo - 0.5, hi + 0.5, lo)
+        if hi - lo <= tiny:
+            half = abs(lo) if lo != 0.0 else 1.0
+            return cls(-half, half, 0.0)
         centre = 0.0 if lo < 0.0 < hi else 0.5 * (lo + hi)
         return cls(lo, hi, centre)
+
+    @classmethod
+    def of_tree(cls, tree: Any, rewards: Iterable[float] = ()) -> "RewardScale":
+        """The scale of a tree: every reward its leaves can give (a linear leaf's whole range, not only
+        its mean) and the step rewards `rewards` (e.g. its predictions on the data), so a linear leaf's
+        steps are never off the scale."""
+        values = [v for leaf in tree.leaves() for v in tree.leaf_reward_range(leaf)]
+        return cls.from_values([*values, *np.asarray(list(rewards), dtype=np.float64).tolist()])
 
     @property
     def half_width(self) -> float:
@@ -89,8 +106,26 @@ class RewardScale:
         return [[float(s), c] for s, c in zip(stops, colours)]
 
     def ticks(self, n: int = 5) -> list[float]:
-        """`n` evenly spaced values from low to high (legend labels)."""
-        return [float(v) for v in np.linspace(self.low, self.high, n)]
+        """About `n` round values from low to high for a legend or colour bar (steps of 1, 2 or 5 times a
+        power of ten; 0 among them whenever the range straddles it)."""
+        span = self.high - self.low
+        if not span > 0:
+            return [self.low]
+        power = 10.0 ** math.floor(math.log10(span / max(n - 1, 1)))
+        best: list[float] = []
+        for step in (m * p for p in (power / 10, power, power * 10) for m in (1.0, 2.0, 5.0)):
+            first = math.ceil(self.low / step - 1e-9) * step
+            vals = [first + k * step for k in range(int((self.high - first) / step + 1e-9) + 1)]
+            if len(vals) >= 3 and (not best or abs(len(vals) - n) < abs(len(best) - n)):
+                best = vals
+        step = best[1] - best[0] if len(best) > 1 else 1.0
+        return [0.0 if abs(v) < 1e-9 * step else float(f"{v:.12g}") for v in best] or [self.low, self.high]
+
+    def colorbar(self, title: str = "reward") -> dict[str, Any]:
+        """A plotly colour bar of this scale with round ticks."""
+        ticks = self.ticks()
+        return dict(title=dict(text=title, side="right"), thickness=12, len=0.7, tickvals=ticks,
+                    ticktext=[reward_text(v) for v in ticks])
 
 
 def _parse_rgb(text: str) -> tuple[int, int, int]:

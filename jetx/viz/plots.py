@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Iterable, Protocol, Sequence
+from typing import Any, Iterable, Protocol, Sequence
 
 import numpy as np
 import plotly.graph_objects as go
@@ -30,7 +30,8 @@ from plotly.colors import qualitative, sample_colorscale
 from plotly.subplots import make_subplots
 
 from jetx.errors import JetxError
-from jetx.viz.colors import REGRET_COLORSCALE, RewardScale, format_number, leaf_reward_text
+from jetx.viz.colors import (REGRET_COLORSCALE, RewardScale, format_number, leaf_clip_text, leaf_reward_text,
+                              reward_text)
 from jetx.viz.report_data import METRICS, RunData, load_report_data, parse_features
 from jetx.viz.trees import feature_subtree
 
@@ -190,9 +191,11 @@ def _pearson(a: np.ndarray, b: np.ndarray) -> float:
 def reward_scatter(run: RunLike) -> go.Figure:
     """Figure 7b: the tree's predicted reward against the oracle reward of every stored timestep.
 
-    Each leaf predicts one value, so its timesteps lie on a horizontal line, coloured like the leaf in the
-    tree diagram, the leaf's number printed at its line's right end; one legend entry per leaf toggles it.
-    The title gives the Pearson correlation.
+    Every point is coloured by its own predicted reward on the tree's scale (`RewardScale.of_tree`, the
+    colours of the diagram). A constant leaf predicts one value, so its timesteps lie on a horizontal line;
+    a linear leaf's reward moves with its slope features, so its timesteps spread up and down. One legend
+    entry per leaf toggles its points; the leaf's number is printed beside its rightmost point. The
+    title gives the Pearson correlation.
     """
     data = _as_run(run)
     tree = data.require_tree()
@@ -200,31 +203,43 @@ def reward_scatter(run: RunLike) -> go.Figure:
         raise JetxError(f"{data.path}: the run has no trajectories to plot")
     pred, leaves = tree.predict(data.X), tree.apply(data.X)
     steps = np.concatenate([np.arange(n) for n in data.lengths]) if data.lengths.size else np.zeros(0)
-    # Leaves take their colour from the reward scale, as in the diagram, so a leaf looks the same
-    # everywhere in a report; a thin outline keeps near-white (mid-scale) leaves visible.
-    scale = RewardScale.from_values(tree.value[tree.feature < 0])
+    scale = RewardScale.of_tree(tree, pred)
+    constant = bool(np.ptp(pred) == 0)  # nothing to colour by: neutral grey, not the scale's white centre
     fig = go.Figure()
     for leaf in np.unique(leaves):
         m = leaves == leaf
-        colour = scale.css(tree.leaf_reward(int(leaf)))
+        colour = "rgba(120, 120, 120, 0.8)" if constant else [scale.css(v) for v in pred[m]]
         fig.add_trace(go.Scatter(
             x=data.oracle[m], y=pred[m], mode="markers", name=f"leaf {leaf} ({int(m.sum())})",
-            marker=dict(color=colour, size=6, opacity=0.75, line=dict(width=0.5, color="rgba(40, 40, 40, 0.6)")),
+            marker=dict(color=colour, size=6, opacity=0.8, line=dict(width=0.6, color="rgba(40, 40, 40, 0.7)")),
             customdata=np.stack([data.traj[m], steps[m]], axis=1),
             hovertemplate=(f"leaf {leaf}<br>trajectory %{{customdata[0]}}, t = %{{customdata[1]}}"
                            "<br>oracle %{x:.4g}<br>predicted %{y:.4g}<extra></extra>"),
         ))
-        fig.add_annotation(x=float(data.oracle[m].max()), y=float(pred[m][0]), text=str(leaf), xanchor="left",
+        right = int(np.argmax(data.oracle[m]))
+        fig.add_annotation(x=float(data.oracle[m][right]), y=float(pred[m][right]), text=str(leaf), xanchor="left",
                            xshift=6, showarrow=False, font=dict(size=11, color="#222222"))
+    if not constant:
+        fig.add_trace(_colour_bar_trace(scale, "predicted reward"))
     r = _pearson(data.oracle, pred)
     corr = f"correlation = {r:.3f}" if math.isfinite(r) else "correlation undefined: constant prediction"
     fig.update_layout(
         title=dict(text=f"Predicted vs oracle reward by leaf ({data.name}, update {data.update.number}; "
                         f"{corr})", x=0.01),
-        xaxis_title="oracle reward", yaxis_title="predicted reward (leaf value)", template="plotly_white",
-        height=460, margin=dict(l=60, r=20, t=60, b=50), legend=dict(title="leaf (timesteps)"),
+        xaxis_title="oracle reward per step", yaxis_title="predicted reward per step", template="plotly_white",
+        height=460, margin=dict(l=60, r=20, t=60, b=50),
+        legend=dict(title="leaf (timesteps)", x=1.12 if not constant else 1.02),
     )
     return fig
+
+
+def _colour_bar_trace(scale: RewardScale, title: str) -> go.Scatter:
+    """An invisible trace that only shows the colour bar of `scale`, with round ticks."""
+    return go.Scatter(
+        x=[None], y=[None], mode="markers", showlegend=False, hoverinfo="skip",
+        marker=dict(colorscale=scale.plotly_colorscale(), cmin=scale.low, cmax=scale.high, color=[scale.centre],
+                    colorbar=scale.colorbar(title)),
+    )
 
 
 # -- Figure 5: trajectories coloured by regret ------------------------------------------------------
@@ -359,9 +374,10 @@ def partition_plot(
 
     The subtree is `feature_subtree(tree, features)`: from the root, only splits on the two features are
     followed; any other subtree becomes one region with its time-weighted reward. Each region is filled
-    by the reward colour scale of the full tree and labelled with its subtree leaf number; hovering shows
-    its rule, the original leaves it covers and its timestep counts. Trajectories (all, up to
-    `max_trajectories`) are grey lines; `highlight` ones black; the best predicted one dashed.
+    by the reward colour scale of the full tree (a linear leaf by its mean reward) and labelled with its
+    subtree leaf number; hovering shows its rule and reward formula, the original leaves it covers and
+    its timestep counts. Trajectories (all, up to `max_trajectories`) are grey lines; `highlight` ones
+    black; the best predicted one dashed.
     """
     data = _as_run(run)
     tree = data.require_tree()
@@ -371,7 +387,7 @@ def partition_plot(
         raise JetxError(f"--features: the partition plot needs exactly two features (e.g. dist,alt), got {got}")
     fx, fy = (tree.feature_names.index(n) for n in names)
     sub = feature_subtree(tree, names)
-    scale = RewardScale.from_values(tree.value[tree.feature < 0])
+    scale = RewardScale.of_tree(tree)
 
     # The axes cover the data and every threshold, with a margin; open-ended regions stop there.
     def extent(f: int) -> tuple[float, float]:
@@ -384,6 +400,25 @@ def partition_plot(
 
     (x0, x1), (y0, y1) = extent(fx), extent(fy)
     fig = go.Figure()
+    _partition_regions(fig, sub, names, scale, (x0, x1, y0, y1))
+    _partition_trajectories(fig, data, names, highlight, max_trajectories)
+    fig.add_trace(_colour_bar_trace(scale, "reward"))
+    fig.update_layout(
+        title=dict(text=f"Partition on {names[0]} and {names[1]}: {sub.tree.n_leaves} "
+                        f"region{'s' if sub.tree.n_leaves != 1 else ''} of the {tree.n_leaves}-leaf tree "
+                        f"({data.name})", x=0.01),
+        xaxis=dict(title=names[0], range=[x0, x1], showgrid=False, zeroline=False),
+        yaxis=dict(title=names[1], range=[y0, y1], showgrid=False, zeroline=False),
+        template="plotly_white", height=560, margin=dict(l=60, r=20, t=60, b=50),
+        legend=dict(orientation="h", y=1.0, yanchor="bottom", x=0.5),
+    )
+    return fig
+
+
+def _partition_regions(fig: go.Figure, sub: Any, names: Sequence[str], scale: RewardScale,
+                       box: tuple[float, float, float, float]) -> None:
+    """One filled rectangle per subtree leaf inside the plotted `box` (x0, x1, y0, y1), numbered."""
+    x0, x1, y0, y1 = box
     for leaf in sub.tree.leaves():
         b = sub.tree.bounds(leaf)
         lx, hx = b.get(names[0], (-math.inf, math.inf))
@@ -398,17 +433,23 @@ def partition_plot(
         kind = (f"summary of tree leaves {', '.join(map(str, srcs))}" if leaf in sub.collapsed
                 else f"tree leaf {srcs[0]}")
         counts = f"<br>{prov.total_steps} steps, {len(prov.traj)} trajectories" if prov is not None else ""
+        clip = leaf_clip_text(sub.tree, leaf)
+        reward = leaf_reward_text(sub.tree, leaf) + (f" ({clip}), mean {reward_text(val)}" if clip else "")
         fig.add_trace(go.Scatter(
             x=[lx, hx, hx, lx, lx], y=[ly, ly, hy, hy, ly], mode="lines", fill="toself",
             fillcolor=scale.css(val, 0.55), line=dict(color="rgba(60, 60, 60, 0.9)", width=1),
             hoveron="fills", name=f"leaf {leaf}", showlegend=False,
-            text=f"leaf {leaf} ({kind})<br>{rule}<br>reward {leaf_reward_text(sub.tree, leaf)}{counts}",
-            hoverinfo="text",
+            text=f"leaf {leaf} ({kind})<br>{rule}<br>reward {reward}{counts}", hoverinfo="text",
         ))
         fig.add_annotation(x=(lx + hx) / 2, y=(ly + hy) / 2, text=f"<b>{leaf}</b>", showarrow=False,
                            font=dict(size=14, color="#111111"), bgcolor="rgba(255, 255, 255, 0.75)",
                            borderpad=3)
-    # Trajectories over the partition: one grey trace for all, then the special ones.
+
+
+def _partition_trajectories(fig: go.Figure, data: RunData, names: Sequence[str], highlight: Iterable[int],
+                            max_trajectories: int) -> None:
+    """The trajectories over the partition: one grey trace for all, then the highlighted and best ones."""
+    fx, fy = (data.require_tree().feature_names.index(n) for n in names)
     best = int(data.traj_ids[int(np.argmax(data.predicted_returns()))]) if data.traj_ids.size else None
     segs = []
     for tid in data.traj_ids[:max_trajectories]:
@@ -432,21 +473,6 @@ def partition_plot(
                                  marker=dict(size=4, color="black"), name=label,
                                  hovertemplate=f"{label}<br>{names[0]} = %{{x:.4g}}<br>{names[1]} = %{{y:.4g}}"
                                                "<extra></extra>"))
-    fig.add_trace(go.Scatter(
-        x=[None], y=[None], mode="markers", showlegend=False, hoverinfo="skip",
-        marker=dict(colorscale=scale.plotly_colorscale(), cmin=scale.low, cmax=scale.high, color=[scale.centre],
-                    colorbar=dict(title=dict(text="reward", side="right"), thickness=12, len=0.7)),
-    ))
-    fig.update_layout(
-        title=dict(text=f"Partition on {names[0]} and {names[1]}: {sub.tree.n_leaves} "
-                        f"region{'s' if sub.tree.n_leaves != 1 else ''} of the {tree.n_leaves}-leaf tree "
-                        f"({data.name})", x=0.01),
-        xaxis=dict(title=names[0], range=[x0, x1], showgrid=False, zeroline=False),
-        yaxis=dict(title=names[1], range=[y0, y1], showgrid=False, zeroline=False),
-        template="plotly_white", height=560, margin=dict(l=60, r=20, t=60, b=50),
-        legend=dict(orientation="h", y=1.0, yanchor="bottom", x=0.5),
-    )
-    return fig
 
 
 # -- Figure 7c: one trajectory's reward over time ---------------------------------------------------

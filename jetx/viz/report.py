@@ -149,7 +149,7 @@ def _story_html(run: RunData, traj_id: int, tree: RewardTree, explain_source: An
     from jetx.explain.story import story
 
     st = story(explain_source, traj_id).to_dict()
-    scale = RewardScale.from_values(tree.value[tree.feature < 0])
+    scale = RewardScale.of_tree(tree)
     lines = []
     for pl in st["program"]:
         text = html.escape("  " * int(pl["depth"]) + pl["text"])
@@ -216,45 +216,12 @@ def build_report(
     datas = [load_report_data(p, update=update if i == 0 else None) for i, p in enumerate(paths)]
     detail = next((d for d in datas if d.tree is not None), None)
 
-    parts: dict[str, str] = {}
-    parts["overview"] = _overview(datas, detail)
-    parts["learning"] = (
-        _caption("Online metrics after every episode, as in the paper's Figure 4: (a) oracle regret ratio "
-                 "of the online trajectory (lower is better), (b) leaves of the tree, (c) 0-1 loss on the "
-                 "preference graph, (d) Pearson correlation of per-step rewards and (e) Kendall tau of "
-                 "trajectory returns with the oracle's on the evaluation data.")
-        + ("" if any(d.metrics for d in datas) else
-           _note("No run recorded per-episode metrics (runs made by jetx train record them after every episode)."))
-        + _figure_html(learning_curves(datas, window=window), "plot-learning")
-    )
-    names: list[str] | None = None
+    parts: dict[str, str] = {"overview": _overview(datas, detail), "learning": _learning_section(datas, window)}
     if detail is None:
         for sid in ("tree", "rewards", "partition", "explanations"):
             parts[sid] = _note("None of the runs has a reward tree (NN runs have no rules to draw or explain).")
     else:
-        tree = detail.require_tree()
-        names = (parse_features(features, tree.feature_names) if features is not None
-                 else default_partition_features(detail))
-        if len(names) != 2:
-            raise JetxError(f"--features: the report's partition plot needs exactly two features, got {len(names)}")
-        traj_ids = [int(t) for t in traj]
-        for t in traj_ids:
-            detail.rows_of(t)  # JetxError listing the valid ids
-        parts["tree"] = _tree_section(detail, names)
-        parts["rewards"] = (
-            _caption("Every stored timestep: the oracle's reward against the tree's. A leaf predicts one value, "
-                     "so its timesteps lie on a horizontal line; a wide line is a leaf whose oracle rewards "
-                     "vary, a candidate for a further split.")
-            + _figure_html(reward_scatter(detail), "plot-rewards")
-        )
-        parts["partition"] = (
-            _caption(f"The subtree on <code>{names[0]}</code> and <code>{names[1]}</code> as regions of the "
-                     "plane, coloured by reward on the tree's scale and numbered as in the subtree diagram; "
-                     "regions that split further on other features show their time-weighted reward. Grey: "
-                     "every stored trajectory; dashed: the highest predicted return.")
-            + _figure_html(partition_plot(detail, names, highlight=traj_ids), "plot-partition")
-        )
-        parts["explanations"] = _explanations(detail, traj_ids)
+        parts.update(_tree_parts(detail, features, [int(t) for t in traj]))
     trajectories_run = detail if detail is not None else datas[0]
     parts["trajectories"] = (
         _caption("Feature time series of every stored trajectory, coloured blue (no regret) to red (as bad "
@@ -270,11 +237,19 @@ def build_report(
     if experts is not None:  # optional: a run labelled by several experts (jetx label)
         parts["experts"] = experts
         sections = SECTIONS[:-1] + (("experts", "Experts"),) + SECTIONS[-1:]
-
     heading = title or ("jetx report: " + ", ".join(d.name for d in datas[:4]) + (" ..." if len(datas) > 4 else ""))
+    try:
+        out_path.write_text(_page(heading, sections, parts), encoding="utf-8")
+    except OSError as exc:
+        raise JetxError(f"{out_path}: cannot write the report ({exc.strerror})") from None
+    return out_path
+
+
+def _page(heading: str, sections: Sequence[tuple[str, str]], parts: dict[str, str]) -> str:
+    """The whole HTML document: header, navigation and the sections in order."""
     nav = "".join(f'<a href="#{sid}">{html.escape(t)}</a>' for sid, t in sections)
     body = "\n".join(_section(sid, t, parts[sid]) for sid, t in sections)
-    page = (
+    return (
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
         f"<title>{html.escape(heading)}</title>"
         "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">"
@@ -284,11 +259,58 @@ def build_report(
         f"<header><h1>{html.escape(heading)}</h1><p>generated {time.strftime('%Y-%m-%d %H:%M')} by jetx "
         f"{html.escape(_jetx_version())}</p></header><nav>{nav}</nav><main>{body}</main></body></html>\n"
     )
-    try:
-        out_path.write_text(page, encoding="utf-8")
-    except OSError as exc:
-        raise JetxError(f"{out_path}: cannot write the report ({exc.strerror})") from None
-    return out_path
+
+
+def _learning_section(datas: list[RunData], window: int) -> str:
+    return (
+        _caption("Online metrics after every episode, as in the paper's Figure 4: (a) oracle regret ratio "
+                 "of the online trajectory (lower is better), (b) leaves of the tree, (c) 0-1 loss on the "
+                 "preference graph, (d) Pearson correlation of per-step rewards and (e) Kendall tau of "
+                 "trajectory returns with the oracle's on the evaluation data.")
+        + ("" if any(d.metrics for d in datas) else
+           _note("No run recorded per-episode metrics (runs made by jetx train record them after every episode)."))
+        + _figure_html(learning_curves(datas, window=window), "plot-learning")
+    )
+
+
+def _rewards_caption(tree: RewardTree) -> str:
+    """What the predicted-vs-oracle plot shows, for the kind of leaves this tree has."""
+    text = ("Every stored timestep: the oracle's reward against the tree's, each point coloured by the "
+            "reward the tree gives that step (the colour scale of the diagram). ")
+    if tree.n_leaves == 1 and not tree.has_linear_leaves:
+        return text + "The tree is a single constant leaf: every step gets the same reward, one horizontal line."
+    if tree.has_linear_leaves:
+        text += ("A constant leaf predicts one value, so its timesteps lie on a horizontal line; a linear leaf's "
+                 "reward changes with its slope features within its clip ranges, so its timesteps spread up and "
+                 "down. ")
+    else:
+        text += "A leaf predicts one value, so its timesteps lie on a horizontal line. "
+    return text + ("A leaf whose points spread widely along the oracle axis rewards alike steps the oracle tells "
+                   "apart: a candidate for a further split.")
+
+
+def _tree_parts(detail: RunData, features: str | Sequence[str] | None, traj_ids: list[int]) -> dict[str, str]:
+    """The sections about the detail run's tree: diagram, predicted vs oracle, partition, explanations."""
+    tree = detail.require_tree()
+    names = (parse_features(features, tree.feature_names) if features is not None
+             else default_partition_features(detail))
+    if len(names) != 2:
+        raise JetxError(f"--features: the report's partition plot needs exactly two features, got {len(names)}")
+    for t in traj_ids:
+        detail.rows_of(t)  # JetxError listing the valid ids
+    linear = " (a linear leaf by its mean reward; hover for its formula)" if tree.has_linear_leaves else ""
+    return {
+        "tree": _tree_section(detail, names),
+        "rewards": _caption(_rewards_caption(tree)) + _figure_html(reward_scatter(detail), "plot-rewards"),
+        "partition": (
+            _caption(f"The subtree on <code>{names[0]}</code> and <code>{names[1]}</code> as regions of the "
+                     f"plane, coloured by reward on the tree's scale{linear} and numbered as in the subtree "
+                     "diagram; regions that split further on other features show their time-weighted reward. "
+                     "Grey: every stored trajectory; dashed: the highest predicted return.")
+            + _figure_html(partition_plot(detail, names, highlight=traj_ids), "plot-partition")
+        ),
+        "explanations": _explanations(detail, traj_ids),
+    }
 
 
 def _experts_section(run: RunData) -> str | None:
@@ -331,7 +353,7 @@ def _overview(datas: list[RunData], detail: RunData | None) -> str:
 
 def _tree_section(detail: RunData, names: list[str]) -> str:
     tree = detail.require_tree()
-    scale = RewardScale.from_values(tree.value[tree.feature < 0])
+    scale = RewardScale.of_tree(tree)
     title = f"{detail.name}, update {detail.update.number}: {leaves_text(tree.n_leaves)}"
     full = svg_text(tree_graph(tree, title=title,
                                scale=scale, graph_id="fulltree"))
@@ -339,8 +361,10 @@ def _tree_section(detail: RunData, names: list[str]) -> str:
     part = svg_text(tree_graph(sub, title=f"subtree on {', '.join(names)}: {leaves_text(sub.tree.n_leaves)}",
                                scale=scale, graph_id="subtree"))
     return (
-        _caption("Internal nodes hold a rule (left branch: the rule holds). Leaves show their number, reward and "
-                 "the timesteps and trajectories of the training data in them, filled red (low) to blue (high).")
+        _caption("Internal nodes hold a rule (left branch: the rule holds). Leaves show their number, reward (a "
+                 "linear leaf: its formula, with the ranges its features are clipped to) and the timesteps and "
+                 "trajectories of the training data in them, filled red (low) to blue (high) by their (mean) "
+                 "reward.")
         + f'<div class="diagram" id="diagram-full">{full}</div>'
         + _caption(f"Paper Figure 7d: from the root, only the splits on <code>{names[0]}</code> and "
                    f"<code>{names[1]}</code> are kept; dashed leaves summarise subtrees that split on other "

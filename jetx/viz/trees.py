@@ -205,17 +205,19 @@ def tree_graph(
         tree: the tree, or a `Subtree` from `feature_subtree` (summary leaves are drawn dashed and name
             the original leaves they cover).
         title: a caption above the diagram.
-        scale: the reward colour scale; default spans the leaves' rewards (for a subtree, the original
-            tree's leaves, so colours match the full diagram).
+        scale: the reward colour scale; default spans every reward the leaves can give (for a subtree,
+            the original tree's leaves, so colours match the full diagram).
         graph_id: prefix of every SVG element id, so several diagrams can share one HTML page.
         original: for a Subtree, the full tree (only used to default the colour scale).
         legend: draw the colour legend.
+
+    Every label is an HTML table with one row per line: Graphviz then reserves each line's full height,
+    so underscores in feature names are not clipped in PNG output as they are with <BR/>-separated lines.
     """
     sub = tree if isinstance(tree, Subtree) else None
     t = sub.tree if sub is not None else tree
     if scale is None:
-        base = original if original is not None else t
-        scale = RewardScale.from_values(base.value[base.feature < 0])
+        scale = RewardScale.of_tree(original if original is not None else t)
     g = graphviz.Digraph(name=graph_id)
     g.attr("graph", id=graph_id, rankdir="TB", nodesep="0.25", ranksep="0.35", fontname="Helvetica",
            bgcolor="white", pad="0.2")
@@ -223,49 +225,17 @@ def tree_graph(
     g.attr("edge", fontname="Helvetica", fontsize="9", color="#555555", arrowsize="0.6")
     if title:
         g.attr("graph", label=title, labelloc="t", fontsize="14")
-
-    # Thresholds are rounded per feature so that distinct thresholds always print distinctly.
-    thr_text: dict[int, str] = {}
-    internal = np.flatnonzero(t.feature >= 0)
-    for f in np.unique(t.feature[internal]):
-        nodes = internal[t.feature[internal] == f]
-        for node, text in zip(nodes, threshold_labels(t.threshold[nodes].tolist())):
-            thr_text[int(node)] = text
-
+    thr_text = _threshold_texts(t)
     for node in t.preorder():
         nid = f"{graph_id}_n{node}"
         if t.feature[node] >= 0:
             name = t.feature_names[t.feature[node]]
-            g.node(nid, label=f"{name} < {thr_text[node]}", shape="box", style="rounded",
-                   color="#333333", id=nid)
+            g.node(nid, label=_rows_label([html.escape(f"{name} < {thr_text[node]}")]), shape="box",
+                   style="rounded", color="#333333", id=nid)
             for child, yes in ((int(t.left[node]), True), (int(t.right[node]), False)):
-                eid = f"{graph_id}_e{node}_{child}"
-                g.edge(nid, f"{graph_id}_n{child}", label="yes" if yes else "no", id=eid)
-            continue
-        leaf = int(t.leaf_id[node])
-        val = float(t.value[node])
-        lines = [f"<B>leaf {leaf}</B>"]
-        collapsed = sub is not None and leaf in sub.collapsed
-        if collapsed:
-            lines.append(f"r = {reward_text(val)}" + (" (time-weighted)" if sub.weighted.get(leaf) else " (mean)"))
-            srcs = sub.source_leaves[leaf]
-            lines.append(html.escape(f"{len(srcs)} leaves merged: {_leaf_range_text(srcs)}"))
+                g.edge(nid, f"{graph_id}_n{child}", label="yes" if yes else "no", id=f"{graph_id}_e{node}_{child}")
         else:
-            lines.append(html.escape(f"r = {leaf_reward_text(t, leaf)}"))
-            clip = leaf_clip_text(t, leaf)
-            if clip:
-                lines.append(html.escape(f"({clip})"))
-            if sub is not None:
-                lines.append(html.escape(_leaf_range_text(sub.source_leaves[leaf])))
-        counts = _counts_text(t.provenance.get(leaf))
-        if counts:
-            lines.append(counts)
-        fill, ink = scale.hex(val), scale.text_colour(val)
-        label = "<" + "<BR/>".join(f'<FONT COLOR="{ink}">{ln}</FONT>' for ln in lines) + ">"
-        g.node(nid, label=label, shape="box", style="filled,dashed" if collapsed else "filled,rounded",
-               fillcolor=fill, color="#222222" if collapsed else fill, penwidth="1.4" if collapsed else "1",
-               id=nid, tooltip=f"leaf {leaf}: reward {val:.6g}" if not t.is_linear(leaf) else
-               f"leaf {leaf}: reward {t.leaf_formula(leaf, 6)} ({leaf_clip_text(t, leaf)}), mean {val:.6g}")
+            _leaf_node(g, nid, t, sub, int(t.leaf_id[node]), scale)
     if legend:
         g.node(f"{graph_id}_legend", label=_legend_label(scale), shape="plain", id=f"{graph_id}_legend")
         with g.subgraph() as s:  # the legend sits on the root's rank, beside it
@@ -275,12 +245,58 @@ def tree_graph(
     return g
 
 
+def _threshold_texts(t: RewardTree) -> dict[int, str]:
+    """Node id -> its threshold, rounded per feature so that distinct thresholds always print distinctly."""
+    out: dict[int, str] = {}
+    internal = np.flatnonzero(t.feature >= 0)
+    for f in np.unique(t.feature[internal]):
+        nodes = internal[t.feature[internal] == f]
+        for node, text in zip(nodes, threshold_labels(t.threshold[nodes].tolist())):
+            out[int(node)] = text
+    return out
+
+
+def _rows_label(lines: Sequence[str], ink: str | None = None) -> str:
+    """An HTML-like label of already escaped lines, one table row each (optionally in colour `ink`)."""
+    cell = (lambda ln: f'<FONT COLOR="{ink}">{ln}</FONT>') if ink else (lambda ln: ln)
+    rows = "".join(f"<TR><TD>{cell(ln)}</TD></TR>" for ln in lines)
+    return f'<<TABLE BORDER="0" CELLBORDER="0" CELLSPACING="0" CELLPADDING="1">{rows}</TABLE>>'
+
+
+def _leaf_node(g: graphviz.Digraph, nid: str, t: RewardTree, sub: Subtree | None, leaf: int,
+               scale: RewardScale) -> None:
+    """Draw leaf `leaf` of `t`: its reward (formula and clip ranges for a linear leaf), counts, colour."""
+    val = float(t.leaf_reward(leaf))
+    lines = ["<B>leaf %d</B>" % leaf]
+    collapsed = sub is not None and leaf in sub.collapsed
+    if collapsed:
+        lines.append(f"r = {reward_text(val)}" + (" (time-weighted)" if sub.weighted.get(leaf) else " (mean)"))
+        srcs = sub.source_leaves[leaf]
+        lines.append(html.escape(f"{len(srcs)} leaves merged: {_leaf_range_text(srcs)}"))
+    else:
+        lines.append(html.escape(f"r = {leaf_reward_text(t, leaf)}"))
+        clip = leaf_clip_text(t, leaf)
+        if clip:
+            lines.append(html.escape(f"({clip})"))
+        if sub is not None:
+            lines.append(html.escape(_leaf_range_text(sub.source_leaves[leaf])))
+    counts = _counts_text(t.provenance.get(leaf))
+    if counts:
+        lines.append(counts)
+    fill = scale.hex(val)
+    tooltip = (f"leaf {leaf}: reward {val:.6g}" if not t.is_linear(leaf) else
+               f"leaf {leaf}: reward {t.leaf_formula(leaf, 6)} ({leaf_clip_text(t, leaf)}), mean {val:.6g}")
+    g.node(nid, label=_rows_label(lines, scale.text_colour(val)), shape="box",
+           style="filled,dashed" if collapsed else "filled,rounded", fillcolor=fill,
+           color="#222222" if collapsed else fill, penwidth="1.4" if collapsed else "1", id=nid, tooltip=tooltip)
+
+
 def _legend_label(scale: RewardScale, n: int = 9) -> str:
     """An HTML-like Graphviz label: a row of colour swatches from low to high reward, with the low,
-    centre and high values under it."""
+    centre (white) and high values under it."""
     values = np.linspace(scale.low, scale.high, n)
     cells = "".join(f'<TD BGCOLOR="{scale.hex(v)}" WIDTH="16" HEIGHT="12"></TD>' for v in values)
-    lo, mid, hi = (html.escape(reward_text(v)) for v in (scale.low, 0.5 * (scale.low + scale.high), scale.high))
+    lo, mid, hi = (html.escape(reward_text(v)) for v in (scale.low, scale.centre, scale.high))
     side = (n - 1) // 2
     return (
         '<<TABLE BORDER="0" CELLBORDER="0" CELLSPACING="0" CELLPADDING="1">'

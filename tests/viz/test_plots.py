@@ -84,17 +84,70 @@ def test_learning_curves_note_metrics_a_run_did_not_record(tmp_path):
         learning_curves([nn], window=0)
 
 
+def leaf_traces(fig) -> list:
+    return [t for t in fig.data if t.name and t.name.startswith("leaf ")]
+
+
 def test_reward_scatter_has_every_timestep_on_its_leaf_line(runs):
     run = runs[0]
     fig = reward_scatter(run)
-    assert sum(len(t.x) for t in fig.data) == run.X.shape[0]
+    assert sum(len(t.x) for t in leaf_traces(fig)) == run.X.shape[0]
     leaves = run.tree.apply(run.X)
-    for t in fig.data:
+    for t in leaf_traces(fig):
         leaf = int(t.name.split()[1])
         assert set(np.asarray(t.y).tolist()) == {run.tree.leaf_reward(leaf)}
         assert len(t.x) == int((leaves == leaf).sum())
     r = np.corrcoef(run.oracle, run.tree.predict(run.X))[0, 1]
     assert f"correlation = {r:.3f}" in fig.layout.title.text
+
+
+def linearised(run, one_leaf: bool = False):
+    """The run with its tree's leaves made linear in `dist` (clipped to the data's range), or with a one-leaf
+    tree whose mean is round-off (2.4e-15) and whose slope on dist spreads the rewards around it."""
+    import dataclasses
+
+    from jetx.trainer.reward.tree import LinearLeaves, RewardTree
+
+    t = RewardTree.single_leaf(run.tree.feature_names, 2.44e-15) if one_leaf else run.tree
+    lin = LinearLeaves.constant(t.n_nodes)
+    j = t.feature_names.index("dist")
+    lo, hi = float(run.X[:, j].min()), float(run.X[:, j].max())
+    for node in np.flatnonzero(t.feature < 0):
+        lin.feature[node, 0], lin.slope[node, 0], lin.centre[node, 0] = j, 0.05, (lo + hi) / 2
+        lin.low[node, 0], lin.high[node, 0] = lo, hi
+    tree = RewardTree(t.feature_names, t.feature, t.threshold, t.left, t.right, t.value, linear=lin)
+    return dataclasses.replace(run, tree=tree)
+
+
+def test_reward_scatter_colours_linear_leaves_by_step_reward(runs):
+    from jetx.viz.colors import RewardScale
+
+    for one_leaf in (False, True):
+        run = linearised(runs[0], one_leaf)
+        fig = reward_scatter(run)
+        pred = run.tree.predict(run.X)
+        scale = RewardScale.of_tree(run.tree, pred)
+        leaves = run.tree.apply(run.X)
+        for t in leaf_traces(fig):
+            leaf = int(t.name.split()[1])
+            assert list(t.marker.color) == [scale.css(v) for v in pred[leaves == leaf]]
+        assert "leaf value" not in fig.layout.yaxis.title.text
+        (bar,) = [t for t in fig.data if t.marker.colorbar.tickvals is not None]
+        ticks = list(bar.marker.colorbar.tickvals)
+        assert ticks[0] >= scale.low and ticks[-1] <= scale.high and len(ticks) >= 3
+        if one_leaf:  # symmetric about 0, from the real rewards; round ticks, 0 among them
+            assert scale.centre == 0.0 and scale.low < pred.min() + 1e-9 and scale.high >= pred.max() - 1e-9
+            assert 0.0 in ticks and all(abs(v * 100 - round(v * 100)) < 1e-6 for v in ticks)
+
+
+def test_one_leaf_constant_scale_is_round_and_symmetric():
+    from jetx.trainer.reward.tree import RewardTree
+    from jetx.viz.colors import RewardScale
+
+    scale = RewardScale.of_tree(RewardTree.single_leaf(["a"], 2.44e-15))
+    assert (scale.low, scale.centre, scale.high) == (-1.0, 0.0, 1.0) and scale.ticks() == [-1.0, -0.5, 0.0, 0.5, 1.0]
+    scale = RewardScale.of_tree(RewardTree.single_leaf(["a"], -3.0))
+    assert (scale.low, scale.centre, scale.high) == (-3.0, 0.0, 3.0)
 
 
 def test_regret_recovers_the_recorded_orr_for_every_trajectory(runs):

@@ -7,6 +7,7 @@ import shutil
 from pathlib import Path
 from urllib.parse import unquote
 
+import numpy as np
 import pytest
 
 from jetx.cli import main
@@ -140,3 +141,17 @@ def test_report_renders_in_headless_chromium(report):
     assert errors == [], errors
     assert [unquote(u) for u in requests] == [unquote(report.as_uri())], requests
     assert (ARTIFACTS / "report.png").stat().st_size > 10000
+
+
+def test_rewards_caption_fits_the_kind_of_leaves():
+    from jetx.trainer.reward.tree import LinearLeaves, RewardTree
+    from jetx.viz.report import _rewards_caption
+
+    one = RewardTree.single_leaf(["a", "b"], 0.0)
+    assert "single constant leaf" in _rewards_caption(one)
+    lin = LinearLeaves(np.array([[1]]), np.array([[0.5]]), np.array([[0.0]]), np.array([[-1.0]]), np.array([[1.0]]))
+    linear = RewardTree(["a", "b"], [-1], [np.nan], [-1], [-1], [0.0], linear=lin)
+    text = _rewards_caption(linear)
+    assert "linear leaf" in text and "spread up and down" in text and "coloured by the reward" in text
+    two = RewardTree(["a", "b"], [0, -1, -1], [0.5, np.nan, np.nan], [1, -1, -1], [2, -1, -1], [0.0, -1.0, 1.0])
+    assert "linear" not in _rewards_caption(two) and "horizontal line" in _rewards_caption(two)

@@ -260,3 +260,17 @@ def test_linear_leaves_show_their_formula_and_survive_the_subtree():
     assert sub.tree.is_linear(3) and sub.tree.leaf_formula(3) == tree.leaf_formula(3)
     X = np.array([[70.0, 60.0], [10.0, 60.0], [30.0, 10.0]])
     assert np.array_equal(sub.tree.predict(X), tree.predict(X))
+
+
+def test_labels_are_table_rows_so_png_underscores_are_not_clipped():
+    # <BR/>-separated lines let dot's PNG renderer clip the underscores of feature names; one table row
+    # per line reserves each line's full height
+    from jetx.trainer.reward.tree import LinearLeaves
+
+    lin = LinearLeaves.constant(3)
+    lin.feature[1, 0], lin.slope[1, 0], lin.low[1, 0], lin.high[1, 0] = 1, 0.5, 0.0, 2.0
+    tree = RewardTree(["alt_error", "abs_roll"], [0, -1, -1], [3.0, np.nan, np.nan], [1, -1, -1], [2, -1, -1],
+                      [0.0, -1.0, 1.0], linear=lin)
+    src = tree_graph(tree).source
+    assert "<BR/>" not in src and "<TR><TD>alt_error &lt; 3</TD></TR>" in src
+    assert "<TD><FONT COLOR" in src and "abs_roll 0..2" in src

@@ -178,7 +178,8 @@ class Story:
         header = ["steps", "leaf", "rule", "reward/step", "total"] + (["oracle"] if with_oracle else [])
         rows = [
             [step_range(s.t_start, s.t_end), str(s.leaf), " and ".join(str(c) for c in s.rule) or "(all)",
-             signed(s.reward), signed(s.total)] + ([signed(s.oracle_total)] if with_oracle else [])
+             signed(s.reward) + (f" (mean of {s.formula[2:]})" if s.formula else ""), signed(s.total)]
+            + ([signed(s.oracle_total)] if with_oracle else [])
             for s in self.segments
         ]
         lines += markdown_table(header, rows) + [""]

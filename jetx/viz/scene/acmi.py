@@ -24,7 +24,8 @@ k-th trajectory; all trajectories start at time 0 (`ReferenceTime`), so several 
 Samples are written at `rate_hz` (default 10 Hz), interpolated like the web viewer (Hermite positions,
 slerped attitude); whole seconds are the recorded states exactly. EJ also carries custom properties
 `Leaf`, `PredictedReward`, `OracleReward` per 1 s step (shown in Tacview's raw telemetry), and each change
-of leaf is a `0,Event=Message|<id>|...` line with the active rule.
+of leaf is a `0,Event=Message|<id>|...` line with the active rule and the leaf's reward (a linear leaf's
+formula with its clip ranges).
 """
 
 from __future__ import annotations
@@ -155,8 +156,9 @@ def acmi_text(run: RunView, trajs: Sequence[TrajView], ref: Reference = Referenc
                     if info.leaf != prev_leaf:
                         prev_leaf = info.leaf
                         rule = _escape(info.rule or "(no tree)")
+                        reward = _escape(f"; reward {info.formula}") if info.formula else ""
                         frames.setdefault(int(round(t * 1000)), []).append(
-                            f"0,Event=Message|{oid}|leaf {info.leaf}: {rule}")
+                            f"0,Event=Message|{oid}|leaf {info.leaf}: {rule}{reward}")
                 frames.setdefault(int(round(t * 1000)), []).append(",".join(props))
         # Remove the objects after their trajectory ends, so a shorter trajectory does not hang in the air.
         end_ms = int(round(traj.length * 1000)) + int(round(step * 1000))

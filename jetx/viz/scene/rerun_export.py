@@ -10,10 +10,11 @@ Entities of trajectory N (all under `traj/N`):
     traj/N/paths/ej                 LineStrips3D (static): EJ's path, one strip per leaf segment, leaf colour
     traj/N/paths/rj                 LineStrips3D (static): RJ's path (grey)
     traj/N/paths/ej_steps           Points3D (static): EJ at each 1 s state, coloured by leaf, labelled
+                                    with the leaf and its reward (a linear leaf's formula)
     traj/N/reward/predicted         Scalars at t = 0..T-1: predicted reward of transition t
     traj/N/reward/oracle            Scalars: oracle reward of transition t
     traj/N/leaf                     Scalars: leaf id of transition t
-    traj/N/features/<name>          Scalars: each feature the tree splits on
+    traj/N/features/<name>          Scalars: each feature the tree splits on or has a slope on
     traj/N/program                  TextLog at each segment start: the nested-program line (jetx explain)
     traj/N/story                    TextDocument (static): the whole story
     ground/runway                   Boxes3D (static, Land only)
@@ -27,6 +28,7 @@ from typing import Sequence
 import numpy as np
 
 from jetx.errors import JetxError
+from jetx.explain.terms import formula_text, slope_features
 from jetx.viz.scene.mesh import jet_mesh
 from jetx.viz.colors import leaf_color, leaf_colors
 from jetx.viz.scene.paths import RUNWAY_LENGTH_M, RUNWAY_THRESHOLD_Y_M, RUNWAY_WIDTH_M
@@ -76,7 +78,9 @@ def log_trajectory(rec: "object", run: RunView, traj: TrajView, rate_hz: float =
     rec.log(f"{base}/paths/rj", rr.LineStrips3D([rdense], colors=[(150, 150, 150)], radii=rr.Radius.ui_points(1.0)),
             static=True)
     step_leaf = np.r_[leaves, leaves[-1:]] if T else np.zeros(1, np.int64)
-    labels = [f"t={k} leaf {int(l)}" for k, l in enumerate(step_leaf)]
+    formulas = {int(l): formula_text(run.tree, int(l)) for l in np.unique(step_leaf) if run.tree is not None and l > 0}
+    labels = [f"t={k} leaf {int(l)}" + (f": reward {formulas[int(l)]}" if int(l) in formulas else "")
+              for k, l in enumerate(step_leaf)]
     rec.log(f"{base}/paths/ej_steps", rr.Points3D(traj.states[:, 0:3], colors=leaf_colors(step_leaf),
                                                   radii=rr.Radius.ui_points(4.0), labels=labels, show_labels=False),
             static=True)
@@ -107,7 +111,7 @@ def log_trajectory(rec: "object", run: RunView, traj: TrajView, rate_hz: float =
         series = {"reward/oracle": traj.oracle_rewards, "leaf": leaves.astype(np.float64)}
         if run.tree is not None:
             series["reward/predicted"] = traj.predicted
-            for name in run.tree.used_features():
+            for name in dict.fromkeys(run.tree.used_features() + slope_features(run.tree)):
                 series[f"features/{name}"] = traj.features[:, run.tree.feature_names.index(name)]
         for path, values in series.items():
             rec.send_columns(f"{base}/{path}", indexes=idx, columns=rr.Scalars.columns(scalars=values))

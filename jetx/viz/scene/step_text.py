@@ -1,4 +1,5 @@
-"""What the views print about one timestep: active leaf and rule, rewards, and the nested-program line.
+"""What the views print about one timestep: active leaf, its rule and reward formula, rewards, and the
+nested-program line.
 
 The nested program is `jetx.explain.story` (the paper's Figure 7c text); the viewer shows the line of the
 segment the playback is in, with the `if` lines of its path above it, so the text always reads as a
@@ -14,6 +15,7 @@ import numpy as np
 
 from jetx.explain.source import source_from_arrays
 from jetx.explain.story import INDENT, Story, story
+from jetx.explain.terms import formula_text
 from jetx.viz.scene.run_view import RunView, TrajView
 
 
@@ -27,6 +29,7 @@ class StepInfo:
     oracle: float
     rule: str  # the leaf's simplified rule, '' when unknown, '(all)' for a one-leaf tree
     program: list[str]  # nested-program lines of the active segment: its `if` path, then the leaf line
+    formula: str = ""  # the leaf's reward: '+0.500', or '2.1 - 0.03 x dist  (dist 20..80 u)'; '' when unknown
 
 
 def fmt_reward(x: float) -> str:
@@ -60,6 +63,11 @@ class TrajText:
         conds = tree.simplified_rule(leaf)
         return " and ".join(str(c) for c in conds) if conds else "(all)"
 
+    def formula(self, leaf: int) -> str:
+        """The reward of `leaf`: its constant, or a linear leaf's formula with clip ranges and units."""
+        tree = self.run.tree
+        return "" if tree is None or leaf <= 0 else formula_text(tree, leaf)
+
     def segment_program(self, seg_index: int) -> list[str]:
         """The `if` lines of a segment's path, indented, then its leaf line."""
         if self.story is None:
@@ -78,7 +86,7 @@ class TrajText:
         leaf = int(self.traj.leaves[k])
         program = self.segment_program(int(self._seg_of_step[k])) if self.story is not None else []
         return StepInfo(k, leaf, float(self.traj.predicted[k]), float(self.traj.oracle_rewards[k]),
-                        self.rule(leaf), program)
+                        self.rule(leaf), program, self.formula(leaf))
 
     def program_with_marker(self, step: int) -> list[str]:
         """The whole story program, the active segment's leaf line marked with '>' (others with ' ')."""

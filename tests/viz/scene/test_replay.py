@@ -157,3 +157,25 @@ def test_write_acmi_direct_api_and_runway_free_rj(runs: dict[str, Path], tmp_pat
     acmi = read_acmi(path)
     rj = np.array(acmi.objects["102"].transforms)
     assert np.allclose(rj[:, 6:8], 0.0, atol=0.01) and np.allclose(rj[:, 2], 0.0, atol=0.01)  # RJ at touchdown
+
+
+def test_acmi_and_rerun_texts_give_a_linear_leafs_formula(runs: dict[str, Path], tmp_path: Path) -> None:
+    import dataclasses
+
+    from jetx.trainer.reward.tree import LinearLeaves, RewardTree
+    from jetx.viz.scene.step_text import TrajText
+
+    view = load_run_view(runs["chase"])
+    t = view.tree
+    lin = LinearLeaves.constant(t.n_nodes)
+    j = t.feature_names.index("abs_roll")
+    for node in np.flatnonzero(t.feature < 0):
+        lin.feature[node, 0], lin.slope[node, 0], lin.low[node, 0], lin.high[node, 0] = j, -0.25, 0.0, 1.5
+    tree = RewardTree(t.feature_names, t.feature, t.threshold, t.left, t.right, t.value, linear=lin)
+    view = dataclasses.replace(view, tree=tree)
+    acmi = read_acmi(write_acmi(view, [2], tmp_path / "linear.acmi"))
+    messages = [ev for _, ev in acmi.events if ev.startswith("Message|101|")]
+    assert messages and all("x abs_roll  (abs_roll 0..1.5 rad)" in m for m in messages)
+    info = TrajText(view, view.traj(2)).at(0)
+    assert info.formula == tree.leaf_formula(info.leaf) + "  (abs_roll 0..1.5 rad)"
+    assert "abs_roll 0..1.5 rad" in "\n".join(info.program)  # the nested-program line (Rerun's TextLog)

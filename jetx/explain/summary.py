@@ -85,7 +85,7 @@ class TreeSummary:
         unit = terms[0][1].unit
         per = f" per {unit}" if unit else ""
         slopes = ", ".join(f"{t.slope:+.3g}" for _, t in terms)
-        return (f"slope in leaf{'s' * (len(terms) != 1)} {', '.join(str(leaf) for leaf, _ in terms)}: "
+        return (f"slope in {'leaves' if len(terms) != 1 else 'leaf'} {', '.join(str(leaf) for leaf, _ in terms)}: "
                 f"{slopes}{per}, clipped within {format_threshold(lo)}..{format_threshold(hi)}{' ' + unit if unit else ''}")
 
     def agreement(self) -> dict[str, list[str]] | None:

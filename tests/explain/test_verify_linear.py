@@ -198,3 +198,34 @@ def test_one_leaf_linear_tree_range_is_not_its_mean():
     assert res.inside_range == (0.5 - 4 - 3, 0.5 + 2 + 3)
     assert res.leaves[0].reward == 0.5 and res.leaves[0].reward_max == 5.5
     assert "2 x f0" in res.to_text() and "f0 -1..4" in res.to_text()
+
+
+def test_cli_json_ranges_are_the_exact_ones_for_a_fitted_jetx_tree(tmp_path, capsys):
+    from jetx.cli import main
+    from jetx.trainer.reward.fit import fit_reward_tree
+    from jetx.trainer.reward.synth import synthetic_problem
+
+    prob = synthetic_problem(n_traj=40, n_prefs=200, n_feat=4, seed=3)
+    tree = fit_reward_tree(prob.X, prob.traj, prob.a, prob.b, prob.p, feature_names=prob.feature_names,
+                           recipe="jetx")
+    assert tree.has_linear_leaves
+    path = tmp_path / "tree.json"
+    tree.save(str(path))
+    for cond in ("alt < 50", "dist >= 30", "10 <= alt < 70"):
+        try:
+            main(["verify", str(path), cond, "--json"])
+        except SystemExit as exc:
+            assert not exc.code
+        report = json.loads(capsys.readouterr().out)
+        exact = verify_tree(RewardTree.load(str(path)), parse_region([cond], prob.feature_names))
+        assert report["inside_range"] == pytest.approx(list(exact.inside_range), abs=1e-6)
+        assert report["outside_range"] == pytest.approx(list(exact.outside_range), abs=1e-6)
+        region = parse_region([cond], prob.feature_names)
+        pred, mask = tree.predict(prob.X), region.contains(prob.X, prob.feature_names)
+        lo, hi = report["inside_range"]
+        assert lo - 1e-9 <= pred[mask].min() and pred[mask].max() <= hi + 1e-9
+        for key in ("below", "above"):
+            for side in ("inside", "outside"):
+                w = report["witness_points"][key][side]
+                x = np.array([[w["point"][n] for n in prob.feature_names]])
+                assert tree.predict(x)[0] == pytest.approx(w["value"], abs=1e-6)

@@ -164,8 +164,9 @@ class StepExplanation:
         if self.n_better == 0:
             lines.append("no leaf scores higher than this one")
         lines += [self.option_sentence(cf) for cf in self.options]
-        if self.n_reachable > len(self.options):
-            lines.append(f"{self.n_reachable - len(self.options)} more reachable leaf/leaves score higher, further away")
+        shown = sum(cf.leaf != self.leaf for cf in self.options)  # the step's own leaf is not among n_reachable
+        if self.n_reachable > shown:
+            lines.append(f"{self.n_reachable - shown} more reachable leaf/leaves score higher, further away")
         if self.n_out_of_reach:
             lines.append(
                 f"{self.n_out_of_reach} more leaf/leaves score higher but need more than {self.max_changes} "

@@ -19,13 +19,14 @@ def distinct_slopes(tree: RewardTree) -> bool:
 
 def samples(tree: RewardTree, x: np.ndarray, rng: np.random.Generator, k: int, n: int) -> np.ndarray:
     """Points changing at most k features of x, to values on the grid of thresholds and clip ends (just
-    below and at each), or uniform."""
+    below and at each), uniform, or a small step from x (where the smallest slope moves lie)."""
     grid = np.unique(np.r_[tree.threshold[tree.feature >= 0], tree.linear.low.ravel(), tree.linear.high.ravel()])
     grid = np.r_[grid, grid - 1e-9, grid + 0.25, grid - 0.25]
     P = np.repeat(x[None], n, axis=0)
     for i in range(n):
         for j in rng.choice(3, size=int(rng.integers(1, k + 1)), replace=False):
-            P[i, j] = rng.choice(grid) if rng.random() < 0.7 else rng.uniform(-2, 7)
+            u = rng.random()
+            P[i, j] = rng.choice(grid) if u < 0.5 else rng.uniform(-2, 7) if u < 0.7 else x[j] + rng.normal(0, 0.2)
     return P
 
 

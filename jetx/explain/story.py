@@ -28,8 +28,9 @@ from typing import Any
 
 import numpy as np
 
-from jetx.explain.render import markdown_table, signed, step_range
+from jetx.explain.render import markdown_table, oracle_note, signed, step_range
 from jetx.explain.source import ExplainSource
+from jetx.explain.terms import formula_text
 from jetx.trainer.reward.tree import Condition
 
 INDENT = "  "
@@ -47,7 +48,7 @@ class Segment:
     rule: list[Condition]  # the same, simplified (one bound per feature side)
     reward: float  # per step (for a linear leaf: the mean over the segment's steps)
     oracle_total: float | None
-    formula: str | None = None  # a linear leaf's reward, e.g. '2.1 - 0.03 x dist'
+    formula: str | None = None  # a linear leaf's reward, e.g. '= 2.1 - 0.03 x dist  (dist 20..80 u)'
     step_total: float | None = None  # a linear leaf's summed rewards over the segment
 
     @property
@@ -127,10 +128,7 @@ class Story:
             text += f"{seg.formula}: mean {signed(seg.reward)} x {seg.steps}"
         else:
             text += f"{signed(seg.reward)} x {seg.steps}"
-        text += f" = {signed(seg.total)}"
-        if seg.oracle_total is not None:
-            text += f"  (oracle {signed(seg.oracle_total)})"
-        return text
+        return text + f" = {signed(seg.total)}" + oracle_note(seg.oracle_total, "  ")
 
     def _title(self) -> str:
         bits = [self.task] if self.task else []
@@ -143,10 +141,7 @@ class Story:
         return text
 
     def _return_line(self) -> str:
-        text = f"return {signed(self.predicted_return)}"
-        if self.oracle_return is not None:
-            text += f" (oracle {signed(self.oracle_return)})"
-        return text
+        return f"return {signed(self.predicted_return)}" + oracle_note(self.oracle_return)
 
     def _extremes_line(self) -> str | None:
         if len(set(s.reward for s in self.segments)) < 2:
@@ -183,7 +178,8 @@ class Story:
         header = ["steps", "leaf", "rule", "reward/step", "total"] + (["oracle"] if with_oracle else [])
         rows = [
             [step_range(s.t_start, s.t_end), str(s.leaf), " and ".join(str(c) for c in s.rule) or "(all)",
-             signed(s.reward), signed(s.total)] + ([signed(s.oracle_total)] if with_oracle else [])
+             signed(s.reward) + (f" (mean of {s.formula[2:]})" if s.formula else ""), signed(s.total)]
+            + ([signed(s.oracle_total)] if with_oracle else [])
             for s in self.segments
         ]
         lines += markdown_table(header, rows) + [""]
@@ -245,7 +241,7 @@ def story(source: ExplainSource, traj_id: int) -> Story:
         formula = step_total = None
         reward = float(tree.value[node])
         if tree.is_linear(leaf):
-            formula = tree.leaf_formula(leaf)
+            formula = "= " + formula_text(tree, leaf)
             step_total = float(np.sum(tree.predict(source.X[rows[r0 : r1 + 1]])))
             reward = step_total / (r1 - r0 + 1)
         segs.append(Segment(

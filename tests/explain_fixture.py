@@ -116,8 +116,16 @@ def build_run(run_dir, nn: bool = False) -> None:
                 np.array(ROWS[i], dtype=np.float64), np.array(ORACLE[i]), seed=i, info={"policy": "test"},
             )
             store.add_trajectory(traj, episode=EPISODE[i], traj_id=i)
+        added = set()
         for (a, b, p, who), ep in zip(PREFS, PREF_EPISODE):
-            store.add_preference(a, b, p, who, episode=ep)
+            added.add((a, b, who))
+            if (b, a, who) in added:
+                # A second answer to a pair: the store refuses one now, runs written before it did hold
+                # them, and every reader must still count both.
+                store._conn.execute("INSERT INTO preferences(a, b, p, annotator, episode, created) "
+                                    "VALUES (?, ?, ?, ?, ?, 0)", (a, b, p, who, ep))
+            else:
+                store.add_preference(a, b, p, who, episode=ep)
         if nn:
             store.add_update(3, "nn", model_blob=b"weights")
             return

@@ -70,20 +70,23 @@ class LinearBT:
 def fit_model(name: str, task: str, d: dict, a: np.ndarray, b: np.ndarray, p: np.ndarray, seed: int,
               nn_updates: int):
     """Fit one model on the training part; returns (model with .predict, leaves or None)."""
-    from jetx.trainer.reward.fit import TreeFitWarning, fit_reward_tree
+    from jetx.trainer.reward.fit import PreferencePairs, TreeFitWarning, fit_reward_tree
+    from jetx.trainer.reward.recipes import JetxRecipe, PaperRecipe, task_return_sign
 
     X, traj, names = d["X_train"], d["traj_train"], d["feature_names"]
-    sign = "negative" if task == "land" else "positive"
+    sign = task_return_sign(task)
+    prefs = PreferencePairs(a, b, p)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", TreeFitWarning)
         if name == "paper":
-            tree = fit_reward_tree(X, traj, a, b, p, feature_names=names, rng=seed, return_sign=sign)
+            tree = fit_reward_tree(X, traj, prefs, PaperRecipe(return_sign=sign), feature_names=names, rng=seed)
             return tree, tree.n_leaves
         if name == "var":
-            tree = fit_reward_tree(X, traj, a, b, p, split="var", feature_names=names, rng=seed, return_sign=sign)
+            tree = fit_reward_tree(X, traj, prefs, PaperRecipe(split="var", return_sign=sign), feature_names=names,
+                                   rng=seed)
             return tree, tree.n_leaves
         if name == "jetx":
-            tree = fit_reward_tree(X, traj, a, b, p, recipe="jetx", feature_names=names, rng=seed)
+            tree = fit_reward_tree(X, traj, prefs, JetxRecipe(return_sign="positive"), feature_names=names, rng=seed)
             return tree, tree.n_leaves
     if name == "linear":
         return LinearBT().fit(X, traj, a, b, p), None

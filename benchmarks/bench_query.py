@@ -54,11 +54,13 @@ BUDGETS = (50, 100, 150, 200, 250, 300, 400, 600, 800, 1000)
 
 def _fit(X: np.ndarray, traj: np.ndarray, a: np.ndarray, b: np.ndarray, p: np.ndarray, names: list[str],
          sign: str, recipe: str = "paper") -> Any:
-    from jetx.trainer.reward.fit import TreeFitWarning, fit_reward_tree
+    from jetx.trainer.reward.fit import PreferencePairs, TreeFitWarning, fit_reward_tree
+    from jetx.trainer.reward.recipes import recipe_for
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", TreeFitWarning)
-        return fit_reward_tree(X, traj, a, b, p, feature_names=names, rng=0, return_sign=sign, recipe=recipe)
+        return fit_reward_tree(X, traj, PreferencePairs(a, b, p), recipe_for(recipe, return_sign=sign),
+                               feature_names=names, rng=0)
 
 
 def synthetic_split(seed: int, n_train: int = 200, n_test: int = 100) -> dict[str, Any]:
@@ -90,7 +92,8 @@ def answer(ga: np.ndarray, gb: np.ndarray, rng: np.random.Generator, beta: float
 def curve(split: dict[str, Any], strategy: str, budgets: tuple[int, ...], seed: int, sign: str, beta: float,
           accuracy: Callable[[np.ndarray, np.ndarray], float], recipe: str = "paper") -> dict[str, Any]:
     """Held-out accuracy at each budget for one strategy and seed, and the time its selections took."""
-    from jetx.trainer.loop.query import FitSettings, QueryData, select_pairs
+    from jetx.trainer.loop.query import QueryData, select_pairs
+    from jetx.trainer.reward.recipes import recipe_for
 
     X, traj, names = split["X_train"], split["traj_train"], list(split["feature_names"])
     ids, rets = split["ids_train"], split["returns_train"]
@@ -107,7 +110,7 @@ def curve(split: dict[str, Any], strategy: str, budgets: tuple[int, ...], seed: 
     for target in budgets:
         while len(a) < target:
             n = min(target - len(a), max(10, min(50, math.ceil(0.1 * len(a)))))
-            data = QueryData(X, traj, a, b, p, names, FitSettings(return_sign=sign, recipe=recipe), tree=tree)
+            data = QueryData(X, traj, a, b, p, names, recipe_for(recipe, return_sign=sign), tree=tree)
             t0 = time.process_time()
             picks = select_pairs(strategy, data, n, rng)
             select_s += time.process_time() - t0
@@ -142,10 +145,11 @@ def study(args: argparse.Namespace) -> dict[str, Any]:
             sign = "negative"
         else:
             from benchmarks.heldout import heldout_split, pair_accuracy
+            from jetx.trainer.reward.recipes import task_return_sign
 
             def get(seed: int, task: str = task) -> dict[str, Any]:
                 return heldout_split(task, seed)
-            sign = "negative" if task == "land" else "positive"
+            sign = task_return_sign(task)
         res: dict[str, dict[str, Any]] = {s: {"per_seed": []} for s in strategies}
         for seed in range(args.seeds):
             split = get(seed)

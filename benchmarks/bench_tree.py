@@ -40,11 +40,12 @@ def _rss_mb() -> float:
 
 def _fit(pr, split: str):
     from jetx.trainer.reward.fit import TreeFitWarning, fit_reward_tree
+    from jetx.trainer.reward.recipes import PaperRecipe
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", TreeFitWarning)
-        return fit_reward_tree(pr.X, pr.traj, pr.a, pr.b, pr.p, split=split, feature_names=pr.feature_names,
-                               return_sign="negative")
+        return fit_reward_tree(pr.X, pr.traj, pr, PaperRecipe(split=split, return_sign="negative"),
+                               feature_names=pr.feature_names)
 
 
 def time_updates(pr, split: str, runs: int) -> dict:

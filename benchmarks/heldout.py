@@ -104,7 +104,8 @@ def build_pool(task: str, log: Callable[[str], None] = print) -> dict[str, np.nd
     from jetx.trainer.flight.tasks import fly_episode
     from jetx.trainer.loop.orr_reference import NoisyPolicy, ReferenceData, asset_path, planner_config
     from jetx.trainer.pets.policies import make_policy
-    from jetx.trainer.reward.fit import fit_reward_tree
+    from jetx.trainer.reward.fit import PreferencePairs, fit_reward_tree
+    from jetx.trainer.reward.recipes import recipe_for, task_return_sign
 
     torch.set_num_threads(1)
     t0 = time.perf_counter()
@@ -142,8 +143,9 @@ def build_pool(task: str, log: Callable[[str], None] = print) -> dict[str, np.nd
         rng = np.random.default_rng([POOL_SEED_BASE, 100 + size])
         a, b, p = _oracle_prefs(ids[pick], rets, min(5 * size, size * (size - 1) // 2), rng)
         mask = np.isin(ts, ids[pick])
-        tree = fit_reward_tree(Xs[mask], ts[mask], a, b, p, feature_names=FEATURE_NAMES, rng=size,
-                               return_sign="negative" if task == "land" else "positive")
+        tree = fit_reward_tree(Xs[mask], ts[mask], PreferencePairs(a, b, p),
+                               recipe_for("paper", return_sign=task_return_sign(task)), feature_names=FEATURE_NAMES,
+                               rng=size)
         for f in range(FLIGHTS_PER_TREE):
             sigma = TREE_NOISE_MAX * ((k * _GOLDEN) % 1.0)
             rng = np.random.default_rng([POOL_SEED_BASE, k, 2])

@@ -32,7 +32,8 @@ from jetx.trainer.flight.tasks import fly_episode  # noqa: E402
 from jetx.trainer.loop.metrics import oracle_regret_ratio  # noqa: E402
 from jetx.trainer.loop.orr_reference import AGENT_CODES, ROLLOUT_SEED_BASE, ReferenceData, asset_path  # noqa: E402
 from jetx.trainer.pets.policies import make_policy  # noqa: E402
-from jetx.trainer.reward.fit import fit_reward_tree  # noqa: E402
+from jetx.trainer.reward.fit import PreferencePairs, fit_reward_tree  # noqa: E402
+from jetx.trainer.reward.recipes import PaperRecipe  # noqa: E402
 
 
 def offline_tree(ref, rng: np.random.Generator):
@@ -46,8 +47,8 @@ def offline_tree(ref, rng: np.random.Generator):
             pairs.add((i, j))
     a, b = (np.array(v) for v in zip(*sorted(pairs)))
     p = np.array([1.0 if rets[i] > rets[j] else 0.0 if rets[i] < rets[j] else 0.5 for i, j in zip(a, b)])
-    return fit_reward_tree(ref.eval_X, ref.eval_traj, a, b, p, split="0-1", feature_names=FEATURE_NAMES,
-                           rng=rng, return_sign="negative")
+    return fit_reward_tree(ref.eval_X, ref.eval_traj, PreferencePairs(a, b, p), PaperRecipe(return_sign="negative"),
+                           feature_names=FEATURE_NAMES, rng=rng)
 
 
 def paired(name: str, model, k: int, masked: bool) -> float:

@@ -78,7 +78,8 @@ def fit_cmd(
                                      "(P(a preferred to b); 0.5 = tie) and optionally annotator."),
     out: Path = typer.Option(..., "--out", help="Where to write the tree JSON."),
     recipe: str = typer.Option("jetx", "--recipe", help="jetx (jetx's own: Bradley-Terry growth, linear leaves, "
-                               "size by cross-validation; best on unseen flights) or paper (the paper's, exactly)."),
+                               "size by cross-validation; best on unseen flights) or paper (the paper's, exactly); "
+                               "or a model name of jetx train (tree, tree-var, tree-var-01, tree-jetx)."),
     split: Optional[str] = typer.Option(None, "--split", help="Paper recipe: growth criterion 0-1 (default) or "
                                         "var (CART baseline, pruned on cross-entropy)."),
     alpha: Optional[float] = typer.Option(None, "--alpha", help="Paper recipe: pruning penalty per leaf (default "
@@ -95,10 +96,10 @@ def fit_cmd(
                                             "(one expert's tree; needs the annotator column)."),
 ) -> None:
     """Fit a reward tree to trajectories and pairwise preferences; print a summary and the tree's rules."""
-    from jetx.trainer.reward.tabular import fit_command
+    from jetx.commands.fit import fit_command
 
-    fit_command(trajectories, preferences, out, split, alpha, max_leaves, features, seed, sign, annotator, recipe,
-                folds)
+    fit_command(trajectories, preferences, out, recipe, split, alpha, folds, max_leaves, features, seed, sign,
+                annotator)
 
 
 @app.command("score")
@@ -111,7 +112,7 @@ def score_cmd(
                                   "of one per trajectory (traj, return)."),
 ) -> None:
     """Score trajectories with a reward tree: predicted return per trajectory, or reward per step."""
-    from jetx.trainer.reward.tabular import score_command
+    from jetx.commands.fit import score_command
 
     score_command(tree, trajectories, out, per_step)
 
@@ -132,8 +133,8 @@ def query_cmd(
     split: str = typer.Option("0-1", "--split", help="Split criterion of the trees a strategy fits: 0-1 or var."),
     sign: str = typer.Option("positive", "--sign", help="Sign of the return estimates of those trees."),
     annotator: Optional[str] = typer.Option(None, "--annotator", help="Learn from this annotator's answers only."),
-    recipe: str = typer.Option("paper", "--recipe", help="Recipe of the trees a strategy fits: paper or jetx "
-                               "(as jetx fit; jetx: better pairs, a slower fit)."),
+    recipe: str = typer.Option("jetx", "--recipe", help="Recipe of the trees a strategy fits: jetx (default) or "
+                               "paper (as jetx fit; jetx: better pairs, a slower fit)."),
 ) -> None:
     """Print the next pairs of logged flights to ask an expert about (a,b,why as CSV), skipping answered ones."""
     from jetx.trainer.commands.query import query_command
@@ -183,8 +184,8 @@ def pretrain_cmd(
 @app.command("train")
 def train_cmd(
     task: Optional[str] = typer.Option(None, "--task", help="follow, chase or land (default chase)."),
-    model: Optional[str] = typer.Option(None, "--model", help="tree (the paper's 0-1 tree), tree-var (variance "
-                                        "baseline), tree-var-01, tree-jetx (jetx's recipe), nn or oracle (default tree)."),
+    model: Optional[str] = typer.Option(None, "--model", help="tree-jetx (jetx's recipe, the default), tree (the "
+                                        "paper's 0-1 tree), tree-var (variance baseline), tree-var-01, nn or oracle."),
     episodes: Optional[int] = typer.Option(None, "--episodes", min=1, max=MAX_EPISODES, help="Online episodes N_max (default 200)."),
     prefs: Optional[int] = typer.Option(None, "--prefs", min=0, max=MAX_PREFS, help="Preference budget K_max (default 1000)."),
     seed: Optional[int] = typer.Option(None, "--seed", min=0, max=SEED_MAX, help="Run seed (default 0)."),
@@ -193,10 +194,10 @@ def train_cmd(
     beta: Optional[float] = typer.Option(None, "--beta", help="Oracle Bradley-Terry temperature (default 0)."),
     gamma: Optional[float] = typer.Option(None, "--gamma", help="Oracle myopic discount (default 1)."),
     epsilon: Optional[float] = typer.Option(None, "--epsilon", help="Oracle mistake probability (default 0)."),
-    alpha: Optional[float] = typer.Option(None, "--alpha", help="Tree size penalty per leaf (default 0.0025; "
-                                          "tree-var 0.005 on its cross-entropy; not for tree-jetx)."),
+    alpha: Optional[float] = typer.Option(None, "--alpha", help="Paper recipes: tree size penalty per leaf "
+                                          "(default 0.0025; tree-var 0.005 on its cross-entropy)."),
     max_leaves: Optional[int] = typer.Option(None, "--max-leaves", min=1, max=MAX_LEAVES,
-                                             help="Tree size limit (default 100; tree-jetx 30)."),
+                                             help="Tree size limit (default tree-jetx 30, paper recipes 100)."),
     dynamics: Optional[str] = typer.Option(
         None, "--dynamics", help="Dynamics weights from jetx pretrain --out (default: the task's shipped ones)."),
     config: Optional[str] = typer.Option(

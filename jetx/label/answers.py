@@ -31,8 +31,8 @@ import numpy as np
 from jetx.errors import JetxError
 from jetx.label.queue import Request, pair_key
 from jetx.trainer.loop.annotators import ANY_HUMAN, check_annotator
-from jetx.trainer.loop.query import FitSettings, QueryData
-from jetx.trainer.reward.presets import TREE_MODELS
+from jetx.trainer.loop.query import QueryData
+from jetx.trainer.reward.recipes import is_tree_model, recipe_for, task_return_sign
 from jetx.trainer.loop.store import RunStore
 from jetx.trainer.flight.trajectory import Trajectory
 
@@ -288,9 +288,9 @@ def query_data(store: RunStore, annotator: str) -> QueryData:
     rows = [r for r in rows if r[0] in ids and r[1] in ids]
     config = store.config if isinstance(store.config, dict) else {}
     train = config.get("train") if isinstance(config.get("train"), dict) else {}
-    sign = train.get("return_sign") or ("negative" if config.get("task") == "land" else "positive")
-    model = train.get("model") if train.get("model") in TREE_MODELS else "tree"
-    fit = FitSettings.of_model(model, train.get("alpha"), train.get("max_leaves"), str(sign))
+    sign = train.get("return_sign") or task_return_sign(config.get("task"))
+    model = train.get("model") if is_tree_model(str(train.get("model"))) else "tree"
+    fit = recipe_for(model, alpha=train.get("alpha"), max_leaves=train.get("max_leaves"), return_sign=str(sign))
     if X.shape[0] == 0:
         X = np.zeros((0, len(FEATURE_NAMES)))
     return QueryData(X, traj, np.array([r[0] for r in rows], dtype=np.int64),

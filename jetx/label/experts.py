@@ -232,15 +232,17 @@ class ExpertsReport:
 
 def fit_expert_tree(X: np.ndarray, traj: np.ndarray, a: np.ndarray, b: np.ndarray, p: np.ndarray,
                     task: str | None) -> tuple[Any, list[str]]:
-    """One expert's tree, as `jetx fit` / the online loop fit it; (tree, fit warnings)."""
+    """One expert's tree by the paper's recipe (`jetx train --model tree`) with the task's return sign;
+    (tree, fit warnings)."""
     from jetx.trainer.flight.features import FEATURE_NAMES
-    from jetx.trainer.reward.fit import TreeFitWarning, fit_reward_tree
+    from jetx.trainer.reward.fit import PreferencePairs, TreeFitWarning, fit_reward_tree
+    from jetx.trainer.reward.recipes import recipe_for, task_return_sign
 
     names = list(FEATURE_NAMES) if X.shape[1] == len(FEATURE_NAMES) else None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", TreeFitWarning)
-        tree = fit_reward_tree(X, traj, a, b, p, split="0-1", alpha=2.5e-3, max_leaves=100, feature_names=names,
-                               rng=0, return_sign="negative" if task == "land" else "positive")
+        tree = fit_reward_tree(X, traj, PreferencePairs(a, b, p), recipe_for("tree", return_sign=task_return_sign(task)),
+                               feature_names=names, rng=0)
     return tree, [str(w.message) for w in caught if issubclass(w.category, TreeFitWarning)]
 
 

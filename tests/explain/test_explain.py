@@ -433,7 +433,7 @@ def test_tree_json_alone_supports_summary_and_leaf_traces(tmp_path):
 
 def test_explanations_of_a_tree_fitted_by_tree_fit():
     from jetx.explain.source import make_preferences, source_from_arrays
-    from jetx.trainer.reward.fit import fit_reward_tree
+    from jetx.trainer.reward.fit import PreferencePairs, fit_reward_tree
 
     rng = np.random.default_rng(3)
     n_traj, T = 30, 8
@@ -444,7 +444,7 @@ def test_explanations_of_a_tree_fitted_by_tree_fit():
     a, b = rng.integers(0, n_traj, 120), rng.integers(0, n_traj, 120)
     a, b = a[a != b], b[a != b]
     p = (ret[a] > ret[b]).astype(float)
-    tree = fit_reward_tree(X, traj, ids[a], ids[b], p, feature_names=["alt", "dist", "speed"])
+    tree = fit_reward_tree(X, traj, PreferencePairs(ids[a], ids[b], p), "paper", feature_names=["alt", "dist", "speed"])
     prefs = make_preferences(ids[a], ids[b], p)
     s = source_from_arrays(tree, X, traj, prefs)
     assert s.g_origin == "fit_info" and tree.n_leaves > 2

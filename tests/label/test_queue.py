@@ -102,7 +102,8 @@ def test_bad_arguments():
 
 
 def test_label_queue_asks_the_strategys_pairs_after_the_replayed_ones():
-    from jetx.trainer.loop.query import FitSettings, QueryData
+    from jetx.trainer.loop.query import QueryData
+    from jetx.trainer.reward.recipes import recipe_for
     from jetx.trainer.reward.synth import synthetic_problem
 
     pr = synthetic_problem(n_traj=24, n_prefs=40, n_feat=4, min_len=5, max_len=8, seed=0)
@@ -110,7 +111,7 @@ def test_label_queue_asks_the_strategys_pairs_after_the_replayed_ones():
     answers = [(int(a), int(b), "oracle") for a, b in zip(pr.a[:6], pr.b[:6])]
     mine = [(int(a), int(b), "alice") for a, b in zip(pr.a[6:10], pr.b[6:10])]
     data = QueryData(pr.X, pr.traj, pr.a[6:10], pr.b[6:10], pr.p[6:10], pr.feature_names,
-                     FitSettings(return_sign="negative"))
+                     recipe_for("paper", return_sign="negative"))
     q = build_queue(ids, answers + mine, "alice", mode="online", seed=3, query="structure", query_data=data,
                     query_batch=4)
     assert [p.source for p in q] == ["replay"] * 6 + ["query"] * 4

@@ -21,8 +21,9 @@ from pathlib import Path
 import numpy as np
 
 from jetx.errors import JetxError
-from jetx.trainer.loop.query import FitSettings, Query, QueryData, candidate_pairs, get_strategy, select_pairs
+from jetx.trainer.loop.query import Query, QueryData, candidate_pairs, get_strategy, select_pairs
 from jetx.trainer.reward import tabular
+from jetx.trainer.reward.recipes import recipe_for
 
 
 @dataclass
@@ -39,7 +40,7 @@ class QueryResult:
 
 def query_files(trajectories: str | Path, preferences: str | Path | None = None, n: int = 10,
                 strategy: str = "random", seed: int = 0, features: str | None = None, split: str = "0-1",
-                return_sign: str = "positive", annotator: str | None = None, recipe: str = "paper") -> QueryResult:
+                return_sign: str = "positive", annotator: str | None = None, recipe: str = "jetx") -> QueryResult:
     """The next `n` pairs of `trajectories` to ask, given the answered `preferences` (None: none yet).
 
     Args:
@@ -51,7 +52,8 @@ def query_files(trajectories: str | Path, preferences: str | Path | None = None,
         features: comma-separated feature columns (default: every numeric column but traj and t).
         split, return_sign: settings of any reward tree the strategy fits (as `jetx fit --split/--sign`).
         annotator: learn only from this annotator's answers (pairs anyone answered are still excluded).
-        recipe: recipe of those trees, 'paper' or 'jetx' (as `jetx fit --recipe`; `split` is the paper's).
+        recipe: recipe of those trees, 'jetx' (default) or 'paper' (as `jetx fit --recipe`; `split` is the
+            paper's).
 
     Raises:
         JetxError: n not positive, an unknown strategy or recipe, a split with the jetx recipe, bad files
@@ -79,7 +81,7 @@ def query_files(trajectories: str | Path, preferences: str | Path | None = None,
     if annotator is not None:
         keep = np.array([who == annotator for who in prefs.annotator], dtype=bool)
     data = QueryData(trajs.X, trajs.traj, prefs.a[keep], prefs.b[keep], prefs.p[keep], trajs.feature_names,
-                     FitSettings(split=split, return_sign=return_sign, recipe=recipe))
+                     recipe_for(recipe, split=split if recipe == "paper" else None, return_sign=return_sign))
     candidates = candidate_pairs(ids, answered)
     pairs = select_pairs(strategy, data, int(n), np.random.default_rng(seed), candidates=candidates)
     return QueryResult(pairs, strategy, len(ids), len(answered), len(candidates), time.perf_counter() - t0)
@@ -97,7 +99,7 @@ def pairs_csv(pairs: list[Query]) -> str:
 def query_command(trajectories: str | Path, preferences: str | Path | None = None, n: int = 10,
                   strategy: str = "random", out: str | Path | None = None, seed: int = 0,
                   features: str | None = None, split: str = "0-1", return_sign: str = "positive",
-                  annotator: str | None = None, recipe: str = "paper") -> None:
+                  annotator: str | None = None, recipe: str = "jetx") -> None:
     """`jetx query`: print the next pairs as CSV (and write them to `out`); a summary line on stderr."""
     res = query_files(trajectories, preferences, n, strategy, seed, features, split, return_sign, annotator,
                       recipe)

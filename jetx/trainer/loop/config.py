@@ -12,13 +12,15 @@ from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
 from jetx.errors import JetxError
-from jetx.limits import MAX_EPISODES, MAX_LEAVES, MAX_PREFS, MAX_ROLLOUTS
+from jetx.limits import MAX_EPISODES, MAX_PREFS, MAX_ROLLOUTS
 from jetx.trainer.flight.task_names import check_task
 from jetx.trainer.loop.annotators import ANY_HUMAN, check_annotator
+from jetx.trainer.loop.learners import LEARNERS
 from jetx.trainer.loop.store import RunStore
-from jetx.trainer.reward.presets import TREE_MODELS
+from jetx.trainer.reward.recipes import DEFAULT_RECIPE, TreeRecipe, is_tree_model, recipe_for, task_return_sign
 
-MODELS = (*TREE_MODELS, "nn", "oracle")
+MODELS = tuple(LEARNERS)
+QUERY_TREE_RECIPE = "tree"  # the trees that query strategies fit in NN and oracle runs: the paper's
 CONFIG_KEY = "train"  # the run store's config holds {"train": asdict(TrainConfig), ...}
 
 
@@ -29,16 +31,18 @@ CONFIG_KEY = "train"  # the run store's config holds {"train": asdict(TrainConfi
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Everything that determines a run. Defaults are the paper's (sections cited per field).
+    """Everything that determines a run. Defaults are the paper's (sections cited per field), except the
+    model: jetx's recipe, the best on unseen flights (docs/reward-trees.md).
 
     Attributes:
         task: 'follow', 'chase' or 'land' (section "Aircraft Handling Environment, Tasks and Oracles").
-        model: 'tree' (0-1 split criterion, the paper's proposal), 'tree-var' (the variance criterion of
-            the authors' earlier method, pruned on the Bradley-Terry cross-entropy as their baseline ran),
-            'tree-var-01' (variance growth pruned on the 0-1 loss instead), 'tree-jetx' (jetx's own recipe:
-            Bradley-Terry growth with linear leaves, size by cross-validation; see `TREE_MODELS`), 'nn' (the
-            NN baseline) or 'oracle' (PETS plans on the true reward; nothing is learnt: the ORR = 0
-            reference).
+        model: a learner of `jetx.trainer.loop.learners.LEARNERS`: 'tree-jetx' (jetx's own recipe, the
+            default: Bradley-Terry growth with linear leaves, size by cross-validation), 'tree' (0-1 split
+            criterion, the paper's proposal), 'tree-var' (the variance criterion of the authors' earlier
+            method, pruned on the Bradley-Terry cross-entropy as their baseline ran), 'tree-var-01'
+            (variance growth pruned on the 0-1 loss instead; the tree recipes are
+            `jetx.trainer.reward.recipes.RECIPES`), 'nn' (the NN baseline) or 'oracle' (PETS plans on the
+            true reward; nothing is learnt: the ORR = 0 reference).
         episodes: N_max, online episodes = trajectories (section "Quantitative Performance": 200).
         prefs: K_max, preference budget (same section: 1000); K_batch = prefs / episodes = 5 per episode.
         seed: the run seed; every random draw derives from it.
@@ -46,14 +50,13 @@ class TrainConfig:
             experiments: 0, a deterministic oracle with ties broken uniformly at random).
         gamma: oracle myopic discount (section "Sensitivity Analysis"; main experiments: 1, none).
         epsilon: oracle mistake probability (B-Pref; main experiments: 0).
-        alpha: tree size penalty per leaf in pruning; None: the model's default, 2.5e-3 on the fractional
-            0-1 loss (section "Experiments and Results": the paper's alpha = 5e-3 was on its code's [0, 2]
-            loss scale) and 5e-3 on tree-var's cross-entropy (the authors' baseline). Not for tree-jetx.
-        max_leaves: tree size limit L_max (same section: 100); None: 100, or 30 for tree-jetx.
+        alpha: tree size penalty per leaf in pruning (`PaperRecipe.alpha`); None: the recipe's default,
+            2.5e-3 on the fractional 0-1 loss (section "Experiments and Results": the paper's alpha = 5e-3
+            was on its code's [0, 2] loss scale) and 5e-3 on tree-var's cross-entropy (the authors'
+            baseline). Not for tree-jetx, whose size is cross-validated.
+        max_leaves: tree size limit L_max; None: the recipe's default (the paper's 100, jetx's 30).
         return_sign: common sign of the tree's normalised return estimates g and of the NN's normalised
-            outputs; None picks the authors' choice per task: 'negative' for Land (whose rewards are all
-            negative and whose episodes end early at touchdown, so the sign decides whether ending early
-            looks good), 'positive' else.
+            outputs; None: the task's default, `jetx.trainer.reward.recipes.task_return_sign`.
         nn_inputs: the NN's input scaling, `jetx.trainer.reward.nn.NNConfig.input_scaling`: 'running'
             (standardised on all data so far, at every update; measured better, docs/training.md), 'raw'
             (the authors') or 'frozen' (standardised on the first update's data).
@@ -80,7 +83,7 @@ class TrainConfig:
     """
 
     task: str = "chase"
-    model: str = "tree"
+    model: str = DEFAULT_RECIPE
     episodes: int = 200
     prefs: int = 1000
     seed: int = 0
@@ -123,15 +126,9 @@ class TrainConfig:
             raise JetxError(f"--gamma must lie in (0, 1], got {self.gamma}")
         if not 0.0 <= self.epsilon <= 1.0:
             raise JetxError(f"--epsilon must lie in [0, 1], got {self.epsilon}")
-        if self.alpha is not None and not (math.isfinite(self.alpha) and self.alpha >= 0):
-            raise JetxError(f"--alpha must be a finite number >= 0, got {self.alpha}")
-        if self.alpha is not None and self.model == "tree-jetx":
-            raise JetxError("--alpha does not apply to --model tree-jetx (its size is cross-validated)")
-        if self.max_leaves is not None and (not isinstance(self.max_leaves, int)
-                                            or not 1 <= self.max_leaves <= MAX_LEAVES):
-            raise JetxError(f"--max-leaves must be an integer in 1..{MAX_LEAVES}, got {self.max_leaves}")
         if self.return_sign not in (None, "positive", "negative"):
             raise JetxError(f"return_sign must be 'positive', 'negative' or None, got {self.return_sign!r}")
+        self.tree_recipe  # validates alpha and max_leaves against the model's recipe
         if self.nn_inputs not in ("raw", "running", "frozen"):
             raise JetxError(f"nn_inputs must be 'raw', 'running' or 'frozen', got {self.nn_inputs!r}")
         for name, top in (("planner_horizon", 1000), ("planner_iterations", 1000), ("planner_candidates", 1_000_000),
@@ -156,8 +153,15 @@ class TrainConfig:
 
     @property
     def tree_return_sign(self) -> str:
-        """The return sign the tree fit uses (see `return_sign`)."""
-        return self.return_sign or ("negative" if self.task == "land" else "positive")
+        """The return sign the tree fit (and the NN's normalisation) uses (see `return_sign`)."""
+        return self.return_sign or task_return_sign(self.task)
+
+    @property
+    def tree_recipe(self) -> TreeRecipe:
+        """The recipe of the run's trees: its model's, or for NN and oracle runs (whose query strategies
+        may fit trees) `QUERY_TREE_RECIPE`, with the run's alpha, max_leaves and return sign."""
+        name = self.model if is_tree_model(self.model) else QUERY_TREE_RECIPE
+        return recipe_for(name, alpha=self.alpha, max_leaves=self.max_leaves, return_sign=self.tree_return_sign)
 
     @property
     def planner(self) -> dict[str, Any]:
@@ -182,7 +186,7 @@ class TrainConfig:
             raise JetxError(f"{source}: bad training settings ({exc})")
 
 
-DEMO = TrainConfig(task="chase", model="tree", episodes=8, prefs=28, seed=0, reference_rollouts=20,
+DEMO = TrainConfig(task="chase", model=DEFAULT_RECIPE, episodes=8, prefs=28, seed=0, reference_rollouts=20,
                    eval_trajectories=20)
 """`jetx train` with no options: a short demo of the whole loop on Chase (8 episodes, 28 preferences).
 Its reference data is the first 20 of the shipped 100 rollouts, so a stale asset costs a short rebuild."""

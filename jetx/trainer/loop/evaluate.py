@@ -39,21 +39,10 @@ SERIES_FEATURES: dict[str, tuple[str, ...]] = {
 def load_model(store: RunStore, update: int | None = None) -> Any:
     """The reward model of an update (default the last) of a training run."""
     from jetx.trainer.loop.config import load_config
-    from jetx.trainer.reward.presets import TREE_MODELS
+    from jetx.trainer.loop.learners import learner_for
 
     cfg = load_config(store)
-    up = store.update(update)
-    if cfg.model in TREE_MODELS:
-        return store.reward_tree(up.number)
-    if cfg.model == "nn":
-        from jetx.trainer.reward.nn import NNRewardModel
-
-        if up.model_blob is None:
-            raise JetxError(f"{store.path}: update {up.number} holds no NN weights")
-        return NNRewardModel.from_bytes(up.model_blob, source=f"{store.path} update {up.number}")
-    from jetx.trainer.reward.models import OracleReward
-
-    return OracleReward(cfg.task)
+    return learner_for(cfg.model).load_model(store, update, cfg)
 
 
 def evaluate_run(run: str | Path, rollouts: int = 100, fresh: bool = False,

@@ -17,10 +17,11 @@ values and where they come from; `train` is one readable loop over episodes. Per
    many new pairs, and an early shortfall (episode 2 can make one pair, episode 3 two, ...) is made up
    as soon as possible, by about episode 11 at the paper's budget. Every episode after the first gets
    about K_batch = 5, and the run ends with exactly K_max.
-3. **Refit**: trees are regrown from a single leaf on the whole graph (section "Iterated Policy and Reward
-   Learning": growing from the current tree locked in poor solutions); the NN takes 100 more Adam steps
-   and is never reset. ``oracle`` runs learn nothing (their "update" records the oracle reward).
-4. **Measure** (paper Figure 4): see `jetx.trainer.loop.metrics` and `_episode_metrics`.
+3. **Refit**: the model's learner (`jetx.trainer.loop.learners`) updates it: trees are regrown from a
+   single leaf on the whole graph (section "Iterated Policy and Reward Learning": growing from the current
+   tree locked in poor solutions); the NN takes 100 more Adam steps and is never reset. ``oracle`` runs
+   learn nothing (their "update" records the oracle reward).
+4. **Measure** (paper Figure 4): see `jetx.trainer.loop.metrics` and `_Loop._metrics`.
 5. **Commit**: the trajectory, its preferences, the update and the metrics go into the run store in
    ONE transaction, so a killed process loses at most the episode in flight.
 
@@ -58,10 +59,10 @@ from jetx.jsonable import to_jsonable
 from jetx.trainer.loop import metrics as M
 from jetx.trainer.loop.annotators import PeopleFactory, ask
 from jetx.trainer.loop.config import CONFIG_KEY, TrainConfig, check_overrides, load_config
+from jetx.trainer.loop.learners import learner_for
 from jetx.trainer.loop.lock import run_lock
 from jetx.trainer.loop.store import RunStore, store_path
 from jetx.trainer.flight.trajectory import Trajectory
-from jetx.trainer.reward.presets import TREE_MODELS, tree_fit_kwargs
 
 # --------------------------------------------------------------------------------------------------
 # Pieces of the loop
@@ -96,45 +97,6 @@ def episode_streams(seed: int, episode: int) -> EpisodeStreams:
     fly, pairs, labels, fit = (np.random.default_rng(s) for s in
                                np.random.SeedSequence(seed, spawn_key=(episode,)).spawn(4))
     return EpisodeStreams(fly, pairs, labels, fit, ic_seed=int(fly.integers(0, 2**32)))
-
-
-def initial_model(cfg: TrainConfig) -> Any:
-    """The reward model before any preference (one-leaf tree, untrained NN, or the oracle)."""
-    from jetx.trainer.flight.features import FEATURE_NAMES
-
-    if cfg.model in TREE_MODELS:
-        from jetx.trainer.reward.tree import RewardTree
-
-        return RewardTree.single_leaf(FEATURE_NAMES, 0.0)
-    if cfg.model == "nn":
-        from jetx.trainer.reward.nn import NNConfig, NNRewardModel
-
-        return NNRewardModel(FEATURE_NAMES, seed=cfg.seed, config=NNConfig(input_scaling=cfg.nn_inputs),
-                             output_sign=cfg.tree_return_sign)
-    from jetx.trainer.reward.models import OracleReward
-
-    return OracleReward(cfg.task)
-
-
-def fit_tree(cfg: TrainConfig, X: np.ndarray, traj: np.ndarray, a: np.ndarray, b: np.ndarray, p: np.ndarray,
-             rng: np.random.Generator) -> Any:
-    """Regrow the reward tree from one leaf on the whole graph (a one-leaf tree without preferences)."""
-    from jetx.trainer.flight.features import FEATURE_NAMES
-    from jetx.trainer.reward.tree import RewardTree
-
-    if a.shape[0] == 0:
-        return RewardTree.single_leaf(FEATURE_NAMES, 0.0)
-    import warnings
-
-    from jetx.trainer.reward.fit import TreeFitWarning, fit_reward_tree
-
-    with warnings.catch_warnings():
-        # early graphs are small and may be disconnected; the fit records its notes in fit_info
-        warnings.simplefilter("ignore", TreeFitWarning)
-        return fit_reward_tree(
-            X, traj, a, b, p, **tree_fit_kwargs(cfg.model, cfg.alpha, cfg.max_leaves),
-            feature_names=FEATURE_NAMES, rng=rng, return_sign=cfg.tree_return_sign,
-        )
 
 
 def reference_settings(cfg: TrainConfig) -> Any:
@@ -185,6 +147,7 @@ class _Loop:
         from jetx.trainer.flight.oracles import PreferenceOracle
 
         self.store, self.cfg, self.progress = store, cfg, progress
+        self.learner = learner_for(cfg.model)
         torch.set_num_threads(cfg.torch_threads)
         if cfg.annotator == "oracle":
             self.annotator: Any = PreferenceOracle(cfg.task, beta=cfg.beta, gamma=cfg.gamma, epsilon=cfg.epsilon)
@@ -216,17 +179,9 @@ class _Loop:
 
     def _current_model(self) -> Any:
         """The model the next episode flies with: the latest update's (or the initial one)."""
-        n = self.store.n_updates
-        if n == 0 or self.cfg.model == "oracle":
-            return initial_model(self.cfg)
-        if self.cfg.model in TREE_MODELS:
-            return self.store.reward_tree()
-        from jetx.trainer.reward.nn import NNRewardModel
-
-        state = self.store.artifact("nn_state")
-        if state is None or int(state[1].get("update", -1)) != n:
-            raise JetxError(f"{self.store.path}: the NN state does not match update {n}; the run store is damaged")
-        return NNRewardModel.from_bytes(state[0], source=f"{self.store.path} NN state")
+        if self.store.n_updates == 0:
+            return self.learner.initial_model(self.cfg)
+        return self.learner.resume_model(self.store, self.cfg)
 
     # -- one episode -------------------------------------------------------------------------------
 
@@ -247,7 +202,8 @@ class _Loop:
                              dynamics=dynamics_for(cfg.task, cfg.dynamics))
         tr = fly_episode(cfg.task, policy, rs.ic_seed)
         tr.info["policy"] = f"pets-{cfg.model}"
-        leaf_ids = self.model.apply(tr.features) if cfg.model in TREE_MODELS else None
+        tree_now = self.learner.as_tree(self.model)
+        leaf_ids = tree_now.apply(tr.features) if tree_now is not None else None
         t_fly = time.perf_counter() - t0
 
         # 2. compare with k earlier trajectories chosen by the query strategy (each partner once)
@@ -266,16 +222,7 @@ class _Loop:
         a = np.array(self.a + [traj_id] * k, dtype=np.int64)
         b = np.array(self.b + [int(j) for j in partners], dtype=np.int64)
         p = np.array(self.p + new_p, dtype=np.float64)
-        fit_info: dict[str, Any] = {}
-        if cfg.model in TREE_MODELS:
-            model = fit_tree(cfg, X, owner, a, b, p, rs.fit)
-            fit_info = {k2: model.fit_info.get(k2) for k2 in ("n_leaves_grown", "loss_01_grown", "n_used",
-                                                              "n_components", "timings")}
-        elif cfg.model == "nn":
-            model = self.model  # updated in place: the NN is never reset
-            fit_info = model.update(X, owner, a, b, p, rs.fit)
-        else:
-            model = self.model
+        model, fit_info = self.learner.refit(cfg, self.model, X, owner, a, b, p, rs.fit)
         t_fit = time.perf_counter() - t0
 
         # 4. metrics of the new model (paper Figure 4)
@@ -291,12 +238,10 @@ class _Loop:
             for j, lab in zip(partners, labels):
                 self.store.add_preference(traj_id, int(j), lab.p, lab.annotator, episode=e,
                                           time_spent_s=lab.time_spent_s, confidence=lab.confidence)
-            tree = model if cfg.model in TREE_MODELS else None
-            blob = model.to_bytes(optimizer=False) if cfg.model == "nn" else None
-            self.store.add_update(e, cfg.model, tree=tree, model_blob=blob, loss_01=row.get("loss_01"),
-                                  loss_nll=row.get("loss_nll"), fit_s=t_fit, info=to_jsonable(fit_info))
-            if cfg.model == "nn":
-                self.store.put_artifact("nn_state", model.to_bytes(optimizer=True), {"update": e, "episode": e})
+            self.store.add_update(e, cfg.model, tree=self.learner.as_tree(model), model_blob=self.learner.blob(model),
+                                  loss_01=row.get("loss_01"), loss_nll=row.get("loss_nll"), fit_s=t_fit,
+                                  info=to_jsonable(fit_info))
+            self.learner.save_state(self.store, model, e)
             self.store.put_metrics(e, row)
             self.store.set_meta("episodes_done", e)
         t_commit = time.perf_counter() - t0
@@ -321,20 +266,19 @@ class _Loop:
         if k == 0:
             return np.zeros(0, dtype=np.int64)
         from jetx.trainer.flight.features import FEATURE_NAMES
-        from jetx.trainer.loop.query import FitSettings, QueryData, partner_candidates, select_pairs
+        from jetx.trainer.loop.query import QueryData, partner_candidates, select_pairs
 
         cfg = self.cfg
-        tree = self.model if cfg.model in TREE_MODELS and self.store.n_updates else None
+        tree = self.learner.as_tree(self.model) if self.store.n_updates else None
         data = QueryData(X, owner, np.array(self.a, dtype=np.int64), np.array(self.b, dtype=np.int64),
-                         np.array(self.p, dtype=np.float64), FEATURE_NAMES,
-                         FitSettings.of_model(cfg.model if cfg.model in TREE_MODELS else "tree", cfg.alpha,
-                                              cfg.max_leaves, cfg.tree_return_sign), tree=tree)
+                         np.array(self.p, dtype=np.float64), FEATURE_NAMES, cfg.tree_recipe, tree=tree)
         chosen = select_pairs(cfg.query, data, k, rng, candidates=partner_candidates(traj_id, traj_id))
         return np.array([q.b for q in chosen], dtype=np.int64)
 
     def _metrics(self, e: int, tr: Trajectory, model: Any, X: np.ndarray, owner: np.ndarray,
                  a: np.ndarray, b: np.ndarray, p: np.ndarray) -> dict[str, Any]:
         ref = self.reference
+        tree = self.learner.as_tree(model)
         rets = model_returns(model, X, owner)
         pred_eval = np.asarray(model.predict(ref.eval_X), dtype=np.float64)
         fid = M.eval_fidelity(pred_eval, ref.eval_oracle_rewards, ref.eval_traj)
@@ -345,9 +289,9 @@ class _Loop:
             "orr": M.oracle_regret_ratio(tr.oracle_return, ref.median_oracle, ref.median_random),
             "length": tr.length,
             "end_reason": tr.end_reason,
-            "n_leaves": int(model.n_leaves) if self.cfg.model in TREE_MODELS else None,
+            "n_leaves": int(tree.n_leaves) if tree is not None else None,
             "loss_01": M.loss_01(rets, a, b, p),
-            "loss_nll": M.loss_nll(rets, a, b, p) if self.cfg.model == "nn" else None,
+            "loss_nll": M.loss_nll(rets, a, b, p) if self.learner.fits_likelihood else None,
             **fid,
         }
 

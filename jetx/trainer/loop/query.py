@@ -61,48 +61,12 @@ from typing import Any, Protocol, Sequence
 import numpy as np
 
 from jetx.errors import JetxError
+from jetx.trainer.reward.recipes import TreeRecipe, recipe_for
 
 MEMBERS = 5  # bootstrap trees of `disagreement`
 BAND = 0.1  # `structure`: share of a split node's timesteps, on each side, that make a threshold band
 RIDGE = 1.0  # `structure`: lambda of A = lambda I + ..., in squared timestep counts
 TIE_BREAK = 0.01  # `structure`: weight of the leaf-and-threshold information beside the answer variance
-
-
-@dataclass(frozen=True)
-class FitSettings:
-    """How strategies fit their reward trees (the same settings as the caller's own fit).
-
-    Attributes:
-        split: '0-1' or 'var' (`jetx.trainer.reward.fit.fit_reward_tree`; paper recipe).
-        alpha: pruning penalty per leaf (None: the fit's default for the split; paper recipe).
-        max_leaves: growth limit (None: the recipe's default).
-        return_sign: 'positive' or 'negative' (common sign of the return estimates g).
-        recipe: 'paper' or 'jetx'.
-        prune: the paper recipe's pruning loss (None: the split's default).
-    """
-
-    split: str = "0-1"
-    alpha: float | None = None
-    max_leaves: int | None = None
-    return_sign: str = "positive"
-    recipe: str = "paper"
-    prune: str | None = None
-
-    @classmethod
-    def of_model(cls, model: str, alpha: float | None, max_leaves: int | None, return_sign: str) -> "FitSettings":
-        """The settings of a tree model of `jetx train` (`jetx.trainer.reward.presets.TREE_MODELS`)."""
-        from jetx.trainer.reward.presets import tree_fit_kwargs
-
-        kw = tree_fit_kwargs(model, alpha, max_leaves)
-        return cls(split=kw.get("split", "0-1"), alpha=kw.get("alpha"), max_leaves=max_leaves,
-                   return_sign=return_sign, recipe=kw["recipe"], prune=kw.get("prune"))
-
-    def fit_kwargs(self) -> dict[str, Any]:
-        """The `fit_reward_tree` keyword arguments of these settings."""
-        if self.recipe == "jetx":
-            return {"recipe": "jetx", "max_leaves": self.max_leaves, "return_sign": self.return_sign}
-        return {"recipe": "paper", "split": self.split, "alpha": self.alpha, "prune": self.prune,
-                "max_leaves": self.max_leaves, "return_sign": self.return_sign}
 
 
 @dataclass
@@ -115,7 +79,7 @@ class QueryData:
         traj: [n_steps] trajectory id of each row.
         a, b, p: the answered preferences, p = P(a preferred to b) (may be empty).
         feature_names: the F names.
-        fit: settings of any tree a strategy fits.
+        fit: the recipe of any tree a strategy fits (`jetx.trainer.reward.recipes`; default jetx's).
         tree: the current reward tree fitted on (a, b, p), if the caller has one (`structure` then uses
             it instead of fitting its own); None otherwise.
     """
@@ -126,7 +90,7 @@ class QueryData:
     b: np.ndarray
     p: np.ndarray
     feature_names: Sequence[str]
-    fit: FitSettings = field(default_factory=FitSettings)
+    fit: TreeRecipe = field(default_factory=recipe_for)
     tree: Any = None
 
     def __post_init__(self) -> None:
@@ -327,13 +291,13 @@ def coverage_pairs(data: QueryData, candidates: np.ndarray, n: int, rng: np.rand
 
 
 def fit_tree(data: QueryData, a: np.ndarray, b: np.ndarray, p: np.ndarray, rng: np.random.Generator) -> Any:
-    """A reward tree on the given preferences with data.fit settings (fit notes silenced)."""
-    from jetx.trainer.reward.fit import TreeFitWarning, fit_reward_tree
+    """A reward tree on the given preferences with the data.fit recipe (fit notes silenced)."""
+    from jetx.trainer.reward.fit import PreferencePairs, TreeFitWarning, fit_reward_tree
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", TreeFitWarning)
-        return fit_reward_tree(data.X, data.traj, a, b, p, feature_names=list(data.feature_names), rng=rng,
-                               **data.fit.fit_kwargs())
+        return fit_reward_tree(data.X, data.traj, PreferencePairs(a, b, p), data.fit,
+                               feature_names=list(data.feature_names), rng=rng)
 
 
 def _returns_lookup(tree: Any, data: QueryData) -> tuple[np.ndarray, np.ndarray]:

@@ -1,4 +1,4 @@
-"""Trajectories and preferences as CSV / Parquet files, and the `jetx fit` / `jetx score` commands.
+"""Trajectories and preferences as CSV / Parquet files, and fitting and scoring them (`jetx fit`, `jetx score`).
 
 File formats (see docs/reward-trees.md):
 
@@ -19,7 +19,6 @@ from __future__ import annotations
 import csv
 import io
 import sys
-import time
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -324,147 +323,56 @@ def write_rows(columns: dict[str, np.ndarray], out: str | Path | None) -> None:
 
 
 # -------------------------------------------------------------------------------------------------
-# the commands
+# fitting and scoring files
 # -------------------------------------------------------------------------------------------------
 
 
-def _feature_list(features: str | None) -> list[str] | None:
+def feature_list(features: str | None) -> list[str] | None:
+    """The names of a comma-separated ``--features`` value (None: not given)."""
     return None if features is None else [f.strip() for f in features.split(",") if f.strip()]
 
 
-def fit_files(
-    trajectories: str | Path,
-    preferences: str | Path,
-    split: str | None = None,
-    alpha: float | None = None,
-    max_leaves: int | None = None,
-    features: str | None = None,
-    seed: int = 0,
-    return_sign: str = "auto",
-    annotator: str | None = None,
-    recipe: str = "jetx",
-    folds: int | None = None,
-) -> tuple[Any, list[str], TrajectoryTable]:
-    """Fit a reward tree to a trajectories file and a preferences file.
+def by_annotator(prefs: PreferenceTable, annotator: str) -> PreferenceTable:
+    """Only `annotator`'s preferences; JetxError naming the annotators present if there are none."""
+    keep = np.array([n == annotator for n in prefs.annotator], dtype=bool)
+    if not keep.any():
+        present = sorted({n for n in prefs.annotator if n})
+        raise JetxError(f"{prefs.source}: no preferences by annotator {annotator!r} ("
+                        + (f"annotators: {', '.join(present)})" if present else "the file has no annotator column)"))
+    return PreferenceTable(prefs.a[keep], prefs.b[keep], prefs.p[keep],
+                           [n for n, k in zip(prefs.annotator, keep) if k], prefs.source)
 
-    `annotator` keeps only that annotator's preferences (one expert's tree; JetxError naming the
-    annotators present if there are none). `recipe` "jetx" (default: jetx's own, the best on held-out
-    flights) or "paper"; `split`, `alpha` belong to the paper recipe, `folds` to jetx's (see
-    `jetx.trainer.reward.fit.fit_reward_tree`).
 
-    Returns:
-        (tree, warnings raised by the fit, the trajectories read).
+@dataclass
+class FitResult:
+    """A tree fitted to files: the tree, the fit's warnings and the trajectories read."""
+
+    tree: Any
+    notes: list[str]
+    trajectories: TrajectoryTable
+
+
+def fit_files(trajectories: str | Path, preferences: str | Path, recipe: Any, features: str | None = None,
+              seed: int = 0, annotator: str | None = None) -> FitResult:
+    """Fit a reward tree of `recipe` (`jetx.trainer.reward.recipes`) to a trajectories file and a
+    preferences file.
+
+    `annotator` keeps only that annotator's preferences (one expert's tree). The fit's inputs go into
+    `tree.fit_info["inputs"]`.
     """
-    from jetx.trainer.reward.fit import RECIPES, SIGNS, TreeFitWarning, fit_reward_tree
+    from jetx.trainer.reward.fit import TreeFitWarning, fit_reward_tree
 
-    if recipe not in RECIPES:
-        raise JetxError(f"--recipe must be one of {', '.join(RECIPES)}, got {recipe!r}")
-    if return_sign not in SIGNS:
-        raise JetxError(f"--sign must be one of {', '.join(SIGNS)}, got {return_sign!r}")
-    if recipe == "jetx" and (split is not None or alpha is not None):
-        raise JetxError("--split and --alpha belong to --recipe paper; the jetx recipe sizes its tree by "
-                        "cross-validation (--folds)")
-    if recipe == "paper" and folds is not None:
-        raise JetxError("--folds belongs to --recipe jetx; the paper recipe prunes with --alpha")
-    trajs = load_trajectories(trajectories, _feature_list(features))
+    trajs = load_trajectories(trajectories, feature_list(features))
     prefs = load_preferences(preferences, known=np.unique(trajs.traj), known_source=str(trajectories))
     if annotator is not None:
-        keep = np.array([n == annotator for n in prefs.annotator], dtype=bool)
-        if not keep.any():
-            present = sorted({n for n in prefs.annotator if n})
-            raise JetxError(f"{preferences}: no preferences by annotator {annotator!r} ("
-                            + (f"annotators: {', '.join(present)})" if present else "the file has no annotator column)"))
-        prefs = PreferenceTable(prefs.a[keep], prefs.b[keep], prefs.p[keep],
-                                [n for n, k in zip(prefs.annotator, keep) if k], prefs.source)
+        prefs = by_annotator(prefs, annotator)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", TreeFitWarning)
-        tree = fit_reward_tree(
-            trajs.X, trajs.traj, prefs.a, prefs.b, prefs.p, split=split, alpha=alpha,
-            max_leaves=max_leaves, feature_names=trajs.feature_names, rng=seed, return_sign=return_sign,
-            recipe=recipe, folds=folds,
-        )
+        tree = fit_reward_tree(trajs.X, trajs.traj, prefs, recipe, feature_names=trajs.feature_names, rng=seed)
     notes = [str(w.message) for w in caught if issubclass(w.category, TreeFitWarning)]
     tree.fit_info["inputs"] = {"trajectories": str(trajectories), "preferences": str(preferences),
                                "ignored_columns": trajs.ignored, "annotator": annotator}
-    return tree, notes, trajs
-
-
-def fit_summary(tree: Any) -> str:
-    """The summary `jetx fit` prints: sizes, losses, time, then the tree as indented rules."""
-    from jetx.trainer.reward.export import export_text
-
-    fi = tree.fit_info
-    unused = fi.get("unused_traj", [])
-    tm = fi["timings"]
-    if fi.get("recipe") == "jetx":
-        cv = fi["cv"]
-        order = str(cv.get("order", "greedy")).replace("_", "-")
-        size = (f"{cv['moves']} moves, {order} growth, chosen by {cv['folds']}-fold cross-validation"
-                if "fallback" not in cv else f"{cv['moves']} moves of {order} growth kept by the BIC test (too "
-                "few preferences to cross-validate)")
-        lines = [
-            f"reward tree (jetx recipe): {tree.n_leaves} leaves, {fi['n_linear']} of them linear ({size})",
-            f"0-1 loss {fi['loss_01']:.4f} on {fi['n_strict']} strict preferences ({fi['n_ties']} ties)"
-            + (f"; held-out 0-1 loss {cv['heldout_loss_01']:.4f}" if "heldout_loss_01" in cv else ""),
-            f"return sign: learnt by the leaf fit (the rewards' level is fitted to the preferences); g for "
-            f"provenance normalised {fi['return_estimation']['sign']}",
-        ]
-        timing = f"cross-validation {tm['cv_s']:.3f}, growth {tm['growth_s']:.3f}, tree {tm['build_s']:.3f}"
-    else:
-        lines = [
-            f"reward tree ({fi['split']} split, paper recipe): {tree.n_leaves} leaves "
-            f"(grown to {fi['n_leaves_grown']}, pruned on {fi['prune']} loss with alpha {fi['alpha']:g})",
-            f"0-1 loss {fi['loss_01']:.4f} on {fi['n_strict']} strict preferences "
-            f"({fi['n_ties']} ties used for return estimation only); grown tree {fi['loss_01_grown']:.4f}",
-            fi["sign_choice"]["message"] if "sign_choice" in fi else
-            f"return sign: {fi['return_estimation']['sign']} (as given)",
-        ]
-        timing = f"returns {tm['return_s']:.3f}, growth {tm['growth_s']:.3f}, pruning {tm['pruning_s']:.3f}"
-    lines += [
-        f"trajectories: {fi['n_used']} used"
-        + (f", {len(unused)} in no preference left out ({_id_list(unused)})" if unused else ""),
-        f"time {tm['total_s']:.3f} s ({timing})"
-        + ("; the first fit of a process includes numba's start-up (~0.7 s)" if tm.get("first_in_process") else ""),
-    ]
-    ignored = fi.get("inputs", {}).get("ignored_columns") or []
-    if ignored:
-        lines.append(f"ignored non-numeric columns: {', '.join(ignored)}")
-    lines.append("")
-    lines.append(export_text(tree))
-    return "\n".join(lines)
-
-
-def _id_list(ids: list[int], limit: int = 10) -> str:
-    shown = ", ".join(str(i) for i in ids[:limit])
-    return shown + (f", ... ({len(ids)} in all)" if len(ids) > limit else "")
-
-
-def fit_command(
-    trajectories: str | Path,
-    preferences: str | Path,
-    out: str | Path,
-    split: str | None = None,
-    alpha: float | None = None,
-    max_leaves: int | None = None,
-    features: str | None = None,
-    seed: int = 0,
-    return_sign: str = "auto",
-    annotator: str | None = None,
-    recipe: str = "jetx",
-    folds: int | None = None,
-) -> None:
-    """`jetx fit`: fit, save the tree JSON, print the summary (warnings to stderr)."""
-    t0 = time.perf_counter()
-    tree, notes, _ = fit_files(trajectories, preferences, split, alpha, max_leaves, features, seed, return_sign,
-                               annotator, recipe, folds)
-    try:
-        tree.save(str(out))
-    except OSError as exc:
-        raise JetxError(f"{out}: cannot write ({exc.strerror})")
-    for note in notes:
-        print(f"warning: {note}", file=sys.stderr)
-    print(fit_summary(tree))
-    print(f"\nwrote {out} ({time.perf_counter() - t0:.2f} s including file reading)")
+    return FitResult(tree, notes, trajs)
 
 
 def score_rows(tree: Any, trajs: TrajectoryTable, per_step: bool = False) -> dict[str, np.ndarray]:
@@ -475,16 +383,12 @@ def score_rows(tree: Any, trajs: TrajectoryTable, per_step: bool = False) -> dic
     return {"traj": ids, "return": returns}
 
 
-def score_command(tree_path: str | Path, trajectories: str | Path, out: str | Path | None = None,
-                  per_step: bool = False) -> None:
-    """`jetx score`: the tree's predicted returns (or per-step rewards) of a trajectories file."""
-    from jetx.trainer.reward.tree import RewardTree
-
-    tree = RewardTree.load(str(tree_path))
+def score_file(tree: Any, tree_source: str, trajectories: str | Path, per_step: bool = False) -> dict[str, np.ndarray]:
+    """`score_rows` of a trajectories file, read with the tree's feature columns (JetxError naming any
+    the file lacks)."""
     table = read_table(trajectories)
     missing = [n for n in tree.feature_names if n not in table.column_names]
     if missing:
         raise JetxError(f"{trajectories}: no column(s) {', '.join(repr(m) for m in missing)} that the tree "
-                        f"{tree_path} uses as features")
-    trajs = trajectories_from_table(table, str(trajectories), tree.feature_names)
-    write_rows(score_rows(tree, trajs, per_step), out)
+                        f"{tree_source} uses as features")
+    return score_rows(tree, trajectories_from_table(table, str(trajectories), tree.feature_names), per_step)

@@ -1,7 +1,8 @@
 """The reward tree as data: flat node arrays, vectorised lookup, rules and a versioned JSON form.
 
 Like scikit-learn's `Tree`, a fitted reward tree is a handful of parallel arrays indexed by node id
-(node 0 is the root). Growing and pruning live in `jetx.trainer.reward.fit`; text and diagram exporters,
+(node 0 is the root). Growing and pruning live in `jetx.trainer.reward.fit`, the torch lookup in
+`jetx.trainer.reward.tree_torch`; text and diagram exporters,
 explanations and viewers only read these arrays. Lookup (`apply`, `predict`) works on numpy arrays and on
 torch tensors of any batch shape, with one vectorised step per tree level and no Python loop over rows,
 because the PETS planner scores thousands of predicted transitions per decision.
@@ -44,12 +45,13 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
-from typing import Any, Iterable, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
 from jetx.errors import JetxError
 from jetx.jsonable import to_jsonable
+from jetx.trainer.reward.tree_torch import TorchLookup
 
 SCHEMA = "jetx.reward_tree"
 SCHEMA_VERSION = 2
@@ -166,7 +168,7 @@ class RewardTree:
         self.parent[self.right[internal]] = internal
         self.leaf_id = self._number_leaves()
         self.depth = self._max_depth()
-        self._torch_cache: dict[tuple, tuple] = {}
+        self._torch: TorchLookup | None = None
 
     # -- construction helpers ------------------------------------------------------------------------
 
@@ -380,12 +382,15 @@ class RewardTree:
 
     # -- lookup --------------------------------------------------------------------------------------
 
-    def _nodes_numpy(self, X: np.ndarray) -> np.ndarray:
-        X = np.asarray(X)
+    def _check_width(self, X: Any) -> None:
         if X.shape[-1] != len(self.feature_names):
             raise JetxError(
                 f"reward tree expects {len(self.feature_names)} features per row, got {X.shape[-1]}"
             )
+
+    def _nodes_numpy(self, X: np.ndarray) -> np.ndarray:
+        X = np.asarray(X)
+        self._check_width(X)
         flat = X.reshape(-1, X.shape[-1])
         rows = np.arange(flat.shape[0])
         node = np.zeros(flat.shape[0], dtype=np.int64)
@@ -396,92 +401,6 @@ class RewardTree:
             nxt = np.where(go_left, self.left[node], self.right[node])
             node = np.where(self.feature[node] >= 0, nxt, node)
         return node.reshape(X.shape[:-1])
-
-    def _torch_arrays(self, device: Any, dtype: Any) -> tuple:
-        import torch
-
-        key = (str(device), str(dtype))
-        if key not in self._torch_cache:
-            feat_safe = np.where(self.feature >= 0, self.feature, 0)
-            thr = np.where(self.feature >= 0, self.threshold, 0.0)
-            self._torch_cache[key] = (
-                torch.as_tensor(feat_safe, device=device),
-                torch.as_tensor(thr, dtype=dtype, device=device),
-                torch.as_tensor(self.left, device=device),
-                torch.as_tensor(self.right, device=device),
-                torch.as_tensor(self.feature >= 0, device=device),
-                torch.as_tensor(self.value, dtype=dtype, device=device),
-                torch.as_tensor(self.leaf_id, device=device),
-            )
-        return self._torch_cache[key]
-
-    def _nodes_torch(self, X: Any) -> Any:
-        import torch
-
-        if X.shape[-1] != len(self.feature_names):
-            raise JetxError(
-                f"reward tree expects {len(self.feature_names)} features per row, got {X.shape[-1]}"
-            )
-        feat, thr, left, right, internal, _, _ = self._torch_arrays(X.device, X.dtype)
-        flat = X.reshape(-1, X.shape[-1])
-        node = torch.zeros(flat.shape[0], dtype=torch.int64, device=X.device)
-        for _ in range(self.depth):
-            x = flat.gather(1, feat[node].unsqueeze(1)).squeeze(1)
-            nxt = torch.where(x < thr[node], left[node], right[node])
-            node = torch.where(internal[node], nxt, node)
-        return node.reshape(X.shape[:-1])
-
-    def _path_arrays(self, device: Any, dtype: Any) -> tuple:
-        """Tensors of the matrix form of the lookup (`_predict_torch`), cached per device and dtype.
-
-        For the K internal nodes: split feature [K] and threshold [K] (in ``dtype``); the path matrix
-        P [K, L] (+1 where leaf l's path goes left at the node, -1 where it goes right, 0 off its path),
-        each leaf's number of left turns [L], the leaves' positions 0..L-1 and rewards [L] (``dtype``).
-        """
-        import torch
-
-        key = ("path", str(device), str(dtype))
-        if key not in self._torch_cache:
-            internal = np.flatnonzero(self.feature >= 0)
-            row = {int(node): k for k, node in enumerate(internal)}
-            leaves = np.flatnonzero(self.feature < 0)
-            P = np.zeros((len(internal), len(leaves)), dtype=np.float32)
-            for j, leaf in enumerate(leaves):
-                nodes = self.path(int(leaf))
-                for parent, child in zip(nodes[:-1], nodes[1:]):
-                    P[row[parent], j] = 1.0 if self.left[parent] == child else -1.0
-            self._torch_cache[key] = (
-                torch.as_tensor(self.feature[internal], device=device),
-                torch.as_tensor(self.threshold[internal], dtype=dtype, device=device),
-                torch.as_tensor(P, device=device),
-                torch.as_tensor((P > 0).sum(0).astype(np.float32), device=device),
-                torch.arange(len(leaves), dtype=torch.float32, device=device),
-                torch.as_tensor(self.value[leaves], dtype=dtype, device=device),
-                self._linear_tensors(leaves, device, dtype),
-            )
-        return self._torch_cache[key]
-
-    def _linear_tensors(self, nodes: np.ndarray, device: Any, dtype: Any) -> tuple | None:
-        """(feature (safe), slope, centre, low, high) [len(nodes), K] of `nodes` as tensors; None without
-        linear leaves."""
-        import torch
-
-        if not self.has_linear_leaves:
-            return None
-        lin = self.linear
-        return (torch.as_tensor(np.maximum(lin.feature[nodes], 0), device=device),
-                *(torch.as_tensor(arr[nodes], dtype=dtype, device=device)
-                  for arr in (lin.slope, lin.centre, lin.low, lin.high)))
-
-    def _linear_torch(self, flat: Any, idx: Any, arrays: tuple) -> Any:
-        """The slope terms of rows `flat` [n, F] in leaves `idx` [n] (positions into `arrays`)."""
-        import torch
-
-        feat, slope, centre, low, high = arrays
-        x = flat.gather(1, feat[idx])  # [n, K]
-        s = slope[idx]
-        term = s * (torch.minimum(torch.maximum(x, low[idx]), high[idx]) - centre[idx])
-        return torch.where(s != 0, term, torch.zeros_like(term)).sum(1)
 
     def _linear_numpy(self, X: np.ndarray, nodes: np.ndarray) -> np.ndarray:
         """The slope terms of rows X [..., F] in leaf nodes `nodes` [...] (0 in constant leaves)."""
@@ -494,62 +413,32 @@ class RewardTree:
             term = s * (np.clip(x, lin.low[nd], lin.high[nd]) - lin.centre[nd])
         return np.where(s != 0, term, 0.0).sum(axis=1).reshape(nodes.shape)
 
-    # rows x internal nodes above which `predict` walks the tree level by level instead (memory)
-    _MATRIX_LOOKUP_MAX = 1 << 22
-
-    def _predict_torch(self, X: Any) -> Any:
-        """Rewards of torch rows [..., F] -> [...] without a loop over tree levels (the planner's path).
-
-        Every split is tested on every row at once, D = [x_f(k) < t_k] (NaN fails: goes right, as in
-        the walk), and a row is in leaf l exactly when D @ P[:, l] equals the leaf's number of left turns
-        (every left turn taken, no right turn violated): small integers, exact in float32. Exactly one
-        leaf matches, so the matching leaf's position is one more matmul, and its reward one lookup.
-        The same rewards as the level-by-level walk, in ~10 operations whatever the depth.
-        """
-        import torch
-
-        feat, thr, P, n_left, pos, value, linear = self._path_arrays(X.device, X.dtype)
-        flat = X.reshape(-1, X.shape[-1])
-        if feat.shape[0] == 0:  # a single leaf
-            leaf = torch.zeros(flat.shape[0], dtype=torch.int64, device=X.device)
-        else:
-            hit = (flat.index_select(1, feat) < thr).to(torch.float32) @ P == n_left  # [rows, L]
-            leaf = (hit.to(torch.float32) @ pos).to(torch.int64)
-        out = value[leaf]
-        if linear is not None:
-            out = out + self._linear_torch(flat, leaf, linear)
-        return out.reshape(X.shape[:-1])
+    @property
+    def torch_lookup(self) -> TorchLookup:
+        """The tree's torch lookup (tensors cached per device and dtype)."""
+        if self._torch is None:
+            self._torch = TorchLookup(self)
+        return self._torch
 
     def apply_nodes(self, X: Any) -> Any:
         """Node id of the leaf each row falls in: [..., F] -> [...] (numpy or torch, like X)."""
         if _is_torch(X):
-            return self._nodes_torch(X)
+            self._check_width(X)
+            return self.torch_lookup.nodes(X)
         return self._nodes_numpy(X)
 
     def apply(self, X: Any) -> Any:
         """Leaf number (1..L) of each row: [..., F] -> [...] (numpy or torch, like X)."""
         nodes = self.apply_nodes(X)
         if _is_torch(X):
-            return self._torch_arrays(X.device, X.dtype)[6][nodes]
+            return self.torch_lookup.arrays(X.device, X.dtype)[6][nodes]
         return self.leaf_id[nodes]
 
     def predict(self, X: Any) -> Any:
         """Reward of each row: [..., F] -> [...] (numpy float64, or torch in X's dtype and device)."""
         if _is_torch(X):
-            if X.shape[-1] != len(self.feature_names):
-                raise JetxError(
-                    f"reward tree expects {len(self.feature_names)} features per row, got {X.shape[-1]}"
-                )
-            rows = X.numel() // max(X.shape[-1], 1)
-            if rows * (self.n_nodes + 1) <= self._MATRIX_LOOKUP_MAX:
-                return self._predict_torch(X)
-            nodes = self._nodes_torch(X)
-            out = self._torch_arrays(X.device, X.dtype)[5][nodes]
-            if self.has_linear_leaves:
-                flat = X.reshape(-1, X.shape[-1])
-                arrays = self._linear_tensors(np.arange(self.n_nodes), X.device, X.dtype)
-                out = out + self._linear_torch(flat, nodes.reshape(-1), arrays).reshape(nodes.shape)
-            return out
+            self._check_width(X)
+            return self.torch_lookup.predict(X)
         nodes = self.apply_nodes(X)
         out = self.value[nodes]
         if self.has_linear_leaves:
@@ -711,10 +600,3 @@ def _is_kind(value: Any, kind: str) -> bool:
 
 def _is_torch(x: Any) -> bool:
     return type(x).__module__.startswith("torch")
-
-
-def iter_leaf_nodes(tree: RewardTree) -> Iterable[tuple[int, int]]:
-    """(leaf number, node id) pairs in leaf-number order."""
-    for node in tree.preorder():
-        if tree.feature[node] < 0:
-            yield int(tree.leaf_id[node]), node

@@ -76,12 +76,13 @@ def test_jetx_query_round_trips_with_jetx_fit(tmp_path, capsys, strategy, recipe
     assert cli(args, capsys)[1] == first[1] and len(read_pairs(first[1])) == 3
     # the recipe reaches the strategy: the pairs are those of its trees
     from jetx.trainer.commands.query import query_files
-    from jetx.trainer.loop.query import FitSettings, QueryData, candidate_pairs, select_pairs
+    from jetx.trainer.loop.query import QueryData, candidate_pairs, select_pairs
+    from jetx.trainer.reward.recipes import recipe_for
     from jetx.trainer.reward.tabular import load_preferences, load_trajectories
 
     trajs, prefs = load_trajectories(tpath), load_preferences(ppath)
     data = QueryData(trajs.X, trajs.traj, prefs.a, prefs.b, prefs.p, trajs.feature_names,
-                     FitSettings(return_sign="negative", recipe=recipe))
+                     recipe_for(recipe, return_sign="negative"))
     ids = np.unique(trajs.traj)
     direct = select_pairs(strategy, data, 4, np.random.default_rng(1),
                           candidates=candidate_pairs(ids, {(min(a, b), max(a, b)) for a, b, _ in answered}))

@@ -31,6 +31,7 @@ def test_loss_01_uses_the_tree_fits_rule() -> None:
     import warnings
 
     from jetx.trainer.reward.fit import TreeFitWarning, fit_reward_tree
+    from jetx.trainer.reward.recipes import recipe_for
     from jetx.trainer.reward.synth import synthetic_problem
 
     # 0.1 + 0.2 = 0.30000000000000004 > 0.3 in floating point, but the two returns are the same sum
@@ -40,8 +41,8 @@ def test_loss_01_uses_the_tree_fits_rule() -> None:
     pr = synthetic_problem(n_traj=40, n_prefs=200, n_feat=4, seed=5)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", TreeFitWarning)
-        tree = fit_reward_tree(pr.X, pr.traj, pr.a, pr.b, pr.p, feature_names=pr.feature_names,
-                               return_sign="negative", max_leaves=6)
+        tree = fit_reward_tree(pr.X, pr.traj, pr, recipe_for("paper", return_sign="negative", max_leaves=6),
+                               feature_names=pr.feature_names)
     ids, G = tree.returns(pr.X, pr.traj)
     assert M.loss_01(dict(zip(ids.tolist(), G.tolist())), pr.a, pr.b, pr.p) == tree.fit_info["loss_01"]
 

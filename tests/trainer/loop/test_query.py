@@ -11,8 +11,9 @@ import pytest
 
 from jetx.errors import JetxError
 from jetx.trainer.loop.query import (
-    STRATEGIES, FitSettings, QueryData, candidate_pairs, partner_candidates, select_pairs, tree_columns,
+    STRATEGIES, QueryData, candidate_pairs, partner_candidates, select_pairs, tree_columns,
 )
+from jetx.trainer.reward.recipes import recipe_for
 from jetx.trainer.reward.synth import synthetic_problem
 from jetx.trainer.reward.tree import RewardTree
 
@@ -26,7 +27,7 @@ def problem(n_traj: int = 24, n_prefs: int = 40, seed: int = 0):
 def data_of(pr, k: int | None = None, tree=None) -> QueryData:
     k = len(pr.a) if k is None else k
     return QueryData(pr.X, pr.traj, pr.a[:k], pr.b[:k], pr.p[:k], pr.feature_names,
-                     FitSettings(return_sign="negative"), tree=tree)
+                     recipe_for("paper", return_sign="negative"), tree=tree)
 
 
 def keys(queries) -> list[tuple[int, int]]:

@@ -12,7 +12,9 @@ from jetx.errors import JetxError
 from jetx.trainer.reward.tree import RewardTree
 from jetx.trainer.reward.criteria.variance import VarianceSplit
 from jetx.trainer.reward.criteria.zero_one import ZeroOneLoss, ZeroOneSplit
-from jetx.trainer.reward.fit import TreeFitWarning, TreeGrower, fit_reward_tree, node_capacity
+from jetx.trainer.reward.builder import TreeGrower, node_capacity
+from jetx.trainer.reward.fit import PreferencePairs, TreeFitWarning, fit_reward_tree
+from jetx.trainer.reward.recipes import PaperRecipe
 
 
 def _grower_01(X, step_traj, y, n_traj, pa, pb, sgn, tol, max_leaves, **window) -> TreeGrower:
@@ -195,8 +197,7 @@ def paper_problem():
 @pytest.fixture(scope="module")
 def paper_tree(paper_problem):
     pr = paper_problem
-    return fit_reward_tree(pr.X, pr.traj, pr.a, pr.b, pr.p, feature_names=pr.feature_names,
-                           return_sign="negative")
+    return fit_reward_tree(pr.X, pr.traj, pr, PaperRecipe(return_sign="negative"), feature_names=pr.feature_names)
 
 
 def test_known_threshold_reward_is_recovered(paper_problem, paper_tree) -> None:
@@ -246,8 +247,8 @@ _TREES: dict = {}
 
 def paper_tree_for(pr, split):
     if split not in _TREES:
-        _TREES[split] = fit_reward_tree(pr.X, pr.traj, pr.a, pr.b, pr.p, split=split,
-                                        feature_names=pr.feature_names, return_sign="negative")
+        _TREES[split] = fit_reward_tree(pr.X, pr.traj, pr, PaperRecipe(split=split, return_sign="negative"),
+                                        feature_names=pr.feature_names)
     return _TREES[split]
 
 
@@ -269,8 +270,7 @@ def test_leaf_rewards_are_time_weighted_credit_assignment(paper_problem, paper_t
 
 def test_same_inputs_give_the_same_tree(paper_problem, paper_tree) -> None:
     pr = paper_problem
-    again = fit_reward_tree(pr.X, pr.traj, pr.a, pr.b, pr.p, feature_names=pr.feature_names,
-                            return_sign="negative")
+    again = fit_reward_tree(pr.X, pr.traj, pr, PaperRecipe(return_sign="negative"), feature_names=pr.feature_names)
     strip = lambda t: {k: v for k, v in json.loads(t.to_json())["fit_info"].items() if k != "timings"}
     assert np.array_equal(again.threshold, paper_tree.threshold, equal_nan=True)
     assert np.array_equal(again.value, paper_tree.value) and np.array_equal(again.feature, paper_tree.feature)
@@ -305,8 +305,8 @@ def test_fit_details(paper_problem) -> None:
     keep = ~np.isin(pr.a, [3, 7]) & ~np.isin(pr.b, [3, 7])
     p = pr.p[keep].copy()
     p[:20] = 0.5
-    tree = fit_reward_tree(pr.X, pr.traj, pr.a[keep], pr.b[keep], p, split="var", max_leaves=20,
-                           feature_names=pr.feature_names)
+    tree = fit_reward_tree(pr.X, pr.traj, PreferencePairs(pr.a[keep], pr.b[keep], p),
+                           PaperRecipe(split="var", max_leaves=20), feature_names=pr.feature_names)
     fi = tree.fit_info
     assert fi["unused_traj"] == [3, 7] and fi["n_used"] == 198
     assert fi["n_ties"] == 20 and fi["n_strict"] == keep.sum() - 20
@@ -321,7 +321,7 @@ def test_disconnected_graph_fits_with_a_warning() -> None:
     traj = np.repeat(np.arange(8), 5)
     a, b, p = np.array([0, 1, 2, 4, 5, 6]), np.array([1, 2, 3, 5, 6, 7]), np.array([1.0, 1, 1, 0, 0, 0])
     with pytest.warns(TreeFitWarning, match="2 disconnected parts"):
-        tree = fit_reward_tree(X, traj, a, b, p)
+        tree = fit_reward_tree(X, traj, PreferencePairs(a, b, p), PaperRecipe())
     assert tree.fit_info["n_components"] == 2
     assert any("disconnected" in w for w in tree.fit_info["warnings"])
 
@@ -330,7 +330,7 @@ def test_return_estimation_cap_warns() -> None:
     X = np.arange(12.0).reshape(6, 2)
     traj = np.repeat(np.arange(3), 2)
     with pytest.warns(TreeFitWarning, match="cap"):
-        tree = fit_reward_tree(X, traj, [0, 1], [1, 2], [1.0, 1.0], max_iter=3)
+        tree = fit_reward_tree(X, traj, PreferencePairs([0, 1], [1, 2], [1.0, 1.0]), PaperRecipe(max_iter=3))
     assert tree.fit_info["return_estimation"]["converged"] is False
 
 
@@ -348,4 +348,4 @@ def test_bad_arrays_raise_jetx_errors(a, b, p, bad_x, match) -> None:
         X[3, 1] = np.inf
     traj = np.repeat(np.arange(3), 2)
     with pytest.raises(JetxError, match=match):
-        fit_reward_tree(X, traj, np.array(a, dtype=int), np.array(b, dtype=int), p)
+        fit_reward_tree(X, traj, PreferencePairs(np.array(a, dtype=int), np.array(b, dtype=int), p), PaperRecipe())

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from jetx.errors import JetxError
-from jetx.trainer.reward.fit import TreeFitWarning, fit_reward_tree
+from jetx.trainer.reward.fit import PreferencePairs, TreeFitWarning, fit_reward_tree
+from jetx.trainer.reward.recipes import JetxRecipe, PaperRecipe, recipe_for
 from jetx.trainer.reward.synth import synthetic_problem
 from jetx.trainer.reward.tree import RewardTree
 
@@ -41,10 +42,10 @@ def test_paper_recipe_reproduces_the_pinned_trees_exactly(index: int) -> None:
     pr, p = _snapshot_problem(case)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", TreeFitWarning)
-        tree = fit_reward_tree(pr.X, pr.traj, pr.a, pr.b, p, split=case["split"], prune=case["prune"],
-                               alpha=case["alpha"], max_leaves=case["max_leaves"],
-                               feature_names=pr.feature_names, rng=case["seed"], return_sign=case["sign"],
-                               recipe="paper")
+        recipe = PaperRecipe(split=case["split"], prune=case["prune"], alpha=case["alpha"],
+                             max_leaves=case["max_leaves"], return_sign=case["sign"])
+        tree = fit_reward_tree(pr.X, pr.traj, PreferencePairs(pr.a, pr.b, p), recipe,
+                               feature_names=pr.feature_names, rng=case["seed"])
     got = json.loads(tree.to_json())
     assert got["nodes"] == want["nodes"]
     assert got["provenance"] == want["provenance"]
@@ -66,7 +67,7 @@ def test_cross_entropy_and_01_pruning_merge_different_leaves() -> None:
     from jetx.trainer.reward.criteria.cross_entropy import CrossEntropyLoss
     from jetx.trainer.reward.criteria.variance import VarianceSplit
     from jetx.trainer.reward.criteria.zero_one import ZeroOneLoss
-    from jetx.trainer.reward.fit import TreeGrower, node_capacity, prune_sequence
+    from jetx.trainer.reward.builder import TreeGrower, node_capacity, prune_sequence
 
     X = np.array([[0.0], [0.0], [1.0], [1.0], [2.0], [2.0], [3.0], [3.0]])
     step_traj = np.repeat(np.arange(4), 2)
@@ -96,10 +97,10 @@ def test_variance_tree_prunes_on_cross_entropy_by_default() -> None:
     pr = synthetic_problem(n_traj=60, n_prefs=300, n_feat=5, seed=2)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", TreeFitWarning)
-        ce = fit_reward_tree(pr.X, pr.traj, pr.a, pr.b, pr.p, split="var", feature_names=pr.feature_names,
-                             return_sign="negative", max_leaves=40)
-        zo = fit_reward_tree(pr.X, pr.traj, pr.a, pr.b, pr.p, split="var", prune="0-1",
-                             feature_names=pr.feature_names, return_sign="negative", max_leaves=40)
+        ce = fit_reward_tree(pr.X, pr.traj, pr, recipe_for("tree-var", return_sign="negative", max_leaves=40),
+                             feature_names=pr.feature_names)
+        zo = fit_reward_tree(pr.X, pr.traj, pr, recipe_for("tree-var-01", return_sign="negative", max_leaves=40),
+                             feature_names=pr.feature_names)
     assert ce.fit_info["prune"] == "ce" and ce.fit_info["alpha"] == 5e-3
     assert zo.fit_info["prune"] == "0-1" and zo.fit_info["alpha"] == 2.5e-3
     seq = ce.fit_info["pruning"]
@@ -139,8 +140,10 @@ def test_jetx_recipe_beats_the_paper_recipe_on_a_smooth_reward() -> None:
     names = [f"x{k}" for k in range(X.shape[1])]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", TreeFitWarning)
-        paper = fit_reward_tree(X, traj, a, b, p, feature_names=names, return_sign="negative")
-        jetx = fit_reward_tree(X, traj, a, b, p, feature_names=names, recipe="jetx")
+        paper = fit_reward_tree(X, traj, PreferencePairs(a, b, p), PaperRecipe(return_sign="negative"),
+                                feature_names=names)
+        jetx = fit_reward_tree(X, traj, PreferencePairs(a, b, p), JetxRecipe(return_sign="positive"),
+                               feature_names=names)
     acc_paper = _pair_accuracy(ret_t, paper.returns(Xt, tt)[1])
     acc_jetx = _pair_accuracy(ret_t, jetx.returns(Xt, tt)[1])
     assert acc_jetx >= acc_paper + 0.03, (acc_jetx, acc_paper)  # measured: 0.989 against 0.932
@@ -175,7 +178,7 @@ def test_jetx_recipe_cross_validates_the_growth_order(kind: str, order: str) -> 
     """Slopes first suit an additive reward, splits first a band; the held-out loss tells them apart
     (measured: additive .014 against .032, band .042 against .244) and the fit is deterministic."""
     X, traj, a, b, p = _order_problem(kind)
-    tree = fit_reward_tree(X, traj, a, b, p, recipe="jetx", rng=0)
+    tree = fit_reward_tree(X, traj, PreferencePairs(a, b, p), "jetx", rng=0)
     cv = tree.fit_info["cv"]
     assert set(cv["by_order"]) == {"linear_first", "greedy"}
     other = "greedy" if order == "linear_first" else "linear_first"
@@ -185,7 +188,7 @@ def test_jetx_recipe_cross_validates_the_growth_order(kind: str, order: str) -> 
         assert tree.n_leaves == 1 and all(m["move"] == "slope" for m in tree.fit_info["moves"])
     else:
         assert tree.fit_info["moves"][0]["move"] == "split" and tree.fit_info["moves"][0]["feature"] == "x0"
-    again = fit_reward_tree(X, traj, a, b, p, recipe="jetx", rng=0)
+    again = fit_reward_tree(X, traj, PreferencePairs(a, b, p), "jetx", rng=0)
     without_info = [{k: v for k, v in json.loads(t.to_json()).items() if k != "fit_info"} for t in (tree, again)]
     assert without_info[0] == without_info[1] and again.fit_info["cv"] == cv  # fit_info differs in timings
 
@@ -193,13 +196,11 @@ def test_jetx_recipe_cross_validates_the_growth_order(kind: str, order: str) -> 
 def test_jetx_recipe_settings_and_small_graphs() -> None:
     X, traj, a, b, p, _ = _smooth_problem(3, 12, 8)
     with pytest.raises(JetxError, match=r"folds must be an integer from 2 to the number of preferences \(8\)"):
-        fit_reward_tree(X, traj, a, b, p, recipe="jetx", folds=9)
-    with pytest.raises(JetxError, match="belongs to the paper recipe"):
-        fit_reward_tree(X, traj, a, b, p, recipe="jetx", split="var")
-    with pytest.raises(JetxError, match="recipe must be one of paper, jetx"):
-        fit_reward_tree(X, traj, a, b, p, recipe="cart")
+        fit_reward_tree(X, traj, PreferencePairs(a, b, p), recipe_for("jetx", folds=9))
+    with pytest.raises(JetxError, match="unknown recipe 'cart'"):
+        fit_reward_tree(X, traj, PreferencePairs(a, b, p), "cart")
     with pytest.warns(TreeFitWarning, match=r"too few strict preferences \(8\) to cross-validate"):
-        tree = fit_reward_tree(X, traj, a, b, p, recipe="jetx")
+        tree = fit_reward_tree(X, traj, PreferencePairs(a, b, p))  # jetx's recipe by default
     assert tree.fit_info["cv"]["fallback"] == "bic"
 
 
@@ -222,7 +223,7 @@ def test_auto_sign_picks_negative_for_an_all_penalty_reward_of_variable_length()
     pick = rng.choice(len(iu), 400, replace=False)
     a, b = iu[pick], ju[pick]
     p = (ret[a] > ret[b]).astype(float)
-    tree = fit_reward_tree(X, traj, a, b, p, return_sign="auto")
+    tree = fit_reward_tree(X, traj, PreferencePairs(a, b, p), PaperRecipe(return_sign="auto"))
     choice = tree.fit_info["sign_choice"]
     assert choice["chosen"] == "negative" and choice["by"] == "held-out"
     assert choice["loss"]["negative"]["heldout"] < choice["loss"]["positive"]["heldout"]

@@ -165,11 +165,12 @@ def test_bad_options(tmp_path, capsys) -> None:
                          (base + ["--max-leaves", "0"], "'--max-leaves'"),
                          (base + ["--features", "alt,nope"], "'nope'"),
                          (base + ["--sign", "up"], "--sign must be one of positive, negative, auto, got 'up'"),
-                         (base + ["--recipe", "cart"], "--recipe must be one of paper, jetx, got 'cart'"),
+                         (base + ["--recipe", "cart"], "unknown recipe 'cart'; recipes are: paper, jetx, tree"),
                          (base + ["--folds", "4"], "folds must be an integer from 2 to the number of "
                                                    "preferences (3), got 4"),
-                         (base + ["--split", "var"], "--split and --alpha belong to --recipe paper"),
-                         (paper + ["--folds", "2"], "--folds belongs to --recipe jetx")):
+                         (base + ["--split", "var", "--alpha", "0.1"],
+                          "--split and --alpha belong to the paper recipe, not to jetx"),
+                         (paper + ["--folds", "2"], "--folds belongs to the jetx recipe, not to paper")):
         code, _, err = run(argv, capsys)
         assert code == 2 and expect in err and err.count("\n") == 1, err
 

@@ -181,13 +181,15 @@ def test_torch_predict_without_a_level_loop_equals_the_walk(n_leaves, monkeypatc
     for dtype in (torch.float64, torch.float32):
         Xt = torch.as_tensor(X, dtype=dtype)
         got = tree.predict(Xt)
-        walk = tree._torch_arrays(Xt.device, Xt.dtype)[5][tree._nodes_torch(Xt)]
+        walk = tree.torch_lookup.arrays(Xt.device, Xt.dtype)[5][tree.torch_lookup.nodes(Xt)]
         assert got.shape == (5, 40) and got.dtype == dtype
         assert torch.equal(got, walk)
     np.testing.assert_array_equal(tree.predict(torch.as_tensor(X)).numpy(), tree.predict(X))
     # big batches walk the tree instead (memory): same rewards
     matrix = tree.predict(torch.as_tensor(X))
-    monkeypatch.setattr(RewardTree, "_MATRIX_LOOKUP_MAX", 0)
+    from jetx.trainer.reward import tree_torch
+
+    monkeypatch.setattr(tree_torch, "MATRIX_LOOKUP_MAX", 0)
     assert torch.equal(tree.predict(torch.as_tensor(X)), matrix)
     with pytest.raises(JetxError):
         tree.predict(torch.zeros(3, 5))

@@ -64,7 +64,7 @@ def evaluate_run(run: str | Path, rollouts: int = 100, fresh: bool = False,
     """
     from jetx.trainer.loop.lock import run_lock
     from jetx.trainer.loop.config import load_config
-    from jetx.trainer.loop.orr_reference import ReferenceData, dynamics_sha256, fly_rollout
+    from jetx.trainer.loop.orr_reference import ReferenceData, dynamics_sha256
 
     if not 1 <= rollouts <= MAX_ROLLOUTS:
         raise JetxError(f"--rollouts must be in 1..{MAX_ROLLOUTS}, got {rollouts}")
@@ -82,33 +82,14 @@ def evaluate_run(run: str | Path, rollouts: int = 100, fresh: bool = False,
     from jetx.trainer.flight.features import FEATURE_NAMES
 
     cols = [FEATURE_NAMES.index(f) for f in SERIES_FEATURES[cfg.task]]
-    series: list[list[list[float]]] = []
-    predicted: list[float] = []
-
-    def fly(agent: str, rm: Any = None) -> np.ndarray:
-        out = []
-        for k in range(rollouts):
-            tr = fly_rollout(cfg.task, agent, k, cfg.planner, reward_model=rm, dynamics=cfg.dynamics)
-            out.append(tr.oracle_return)
-            if agent == "model":
-                series.append([np.round(tr.features[:, c], 3).tolist() for c in cols])
-                predicted.append(float(np.sum(np.asarray(rm.predict(tr.features), dtype=np.float64))))
-            if progress is not None:
-                progress(agent, k + 1, rollouts)
-        return np.array(out)
-
     dyn_sha = dynamics_sha256(cfg.task, cfg.dynamics)
-    ret_model = fly("model", model)
+    ret_model, series, predicted = _fly(cfg, "model", rollouts, progress, model, cols)
     sources = {}
     ret = {}
     for agent in ("oracle", "random"):
-        have = None if ref is None else (ref.oracle_returns if agent == "oracle" else ref.random_returns)
-        # stored rollouts stand in for flying only if made the same way, down to the weights file
-        usable = (not fresh and ref is not None and have.shape[0] >= rollouts
-                  and ref.settings.planner == cfg.planner and ref.settings.dynamics == cfg.dynamics
-                  and ref.info.get("dynamics_sha256") == dyn_sha)
-        ret[agent] = have[:rollouts] if usable else fly(agent)
-        sources[agent] = "reference data" if usable else "flown"
+        stored_returns = None if fresh else _reference_returns(ref, agent, rollouts, cfg, dyn_sha)
+        ret[agent] = _fly(cfg, agent, rollouts, progress)[0] if stored_returns is None else stored_returns
+        sources[agent] = "flown" if stored_returns is None else "reference data"
     med = {"model": float(np.median(ret_model)), "oracle": float(np.median(ret["oracle"])),
            "random": float(np.median(ret["random"]))}
     result = {
@@ -139,6 +120,35 @@ def evaluate_run(run: str | Path, rollouts: int = 100, fresh: bool = False,
         except Exception:  # an unwritable run folder must not lose the printed result
             pass
     return result
+
+
+def _fly(cfg: Any, agent: str, rollouts: int, progress: Progress | None, model: Any = None,
+         cols: list[int] | None = None) -> tuple[np.ndarray, list[list[list[float]]], list[float]]:
+    """Rollouts 0 .. rollouts-1 of `agent` ('model' plans on `model`): (oracle returns, and for the model
+    agent the per-step series of feature columns `cols` and the model's predicted returns)."""
+    from jetx.trainer.loop.orr_reference import fly_rollout
+
+    out, series, predicted = [], [], []
+    for k in range(rollouts):
+        tr = fly_rollout(cfg.task, agent, k, cfg.planner, reward_model=model, dynamics=cfg.dynamics)
+        out.append(tr.oracle_return)
+        if agent == "model":
+            series.append([np.round(tr.features[:, c], 3).tolist() for c in cols or []])
+            predicted.append(float(np.sum(np.asarray(model.predict(tr.features), dtype=np.float64))))
+        if progress is not None:
+            progress(agent, k + 1, rollouts)
+    return np.array(out), series, predicted
+
+
+def _reference_returns(ref: Any, agent: str, rollouts: int, cfg: Any, dyn_sha: str) -> np.ndarray | None:
+    """The run's stored returns of the oracle or random `agent`, if they stand in for flying: enough of
+    them, made the same way, down to the dynamics weights file; else None."""
+    if ref is None:
+        return None
+    have = ref.oracle_returns if agent == "oracle" else ref.random_returns
+    usable = (have.shape[0] >= rollouts and ref.settings.planner == cfg.planner
+              and ref.settings.dynamics == cfg.dynamics and ref.info.get("dynamics_sha256") == dyn_sha)
+    return have[:rollouts] if usable else None
 
 
 def stored_evaluation(store: RunStore, rollouts: int | None = None) -> dict[str, Any] | None:

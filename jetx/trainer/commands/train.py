@@ -119,7 +119,7 @@ def train_command(run: str | None, resume_dir: str | None, overrides: dict[str, 
     if not given and run is None:
         cfg, run_dir = DEMO, demo_run_dir()
         if not quiet:
-            sys.stdout.write(f"demo: {cfg.episodes} episodes of {cfg.task} with a 0-1 reward tree and "
+            sys.stdout.write(f"demo: {cfg.episodes} episodes of {cfg.task} with jetx's reward tree ({cfg.model}) and "
                              f"{cfg.prefs} preferences, into {run_dir}\n(the paper's run: jetx train --task "
                              f"{cfg.task} --model tree --run runs/{cfg.task}-tree-0)\n")
     else:

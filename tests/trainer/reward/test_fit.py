@@ -349,3 +349,19 @@ def test_bad_arrays_raise_jetx_errors(a, b, p, bad_x, match) -> None:
     traj = np.repeat(np.arange(3), 2)
     with pytest.raises(JetxError, match=match):
         fit_reward_tree(X, traj, PreferencePairs(np.array(a, dtype=int), np.array(b, dtype=int), p), PaperRecipe())
+
+
+def test_kernels_compile_where_no_cache_folder_is_writable() -> None:
+    """numba refuses ``cache=True`` without a writable cache folder (a read-only install and home);
+    `cached_njit` then compiles per process. No cache locator at all stands in for that machine."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "NUMBA_CACHE_LOCATOR_CLASSES": "ZipCacheLocator"}
+    code = ("from numba import njit\nfrom jetx.trainer.reward.jit import cached_njit\n"
+            "f = cached_njit()(lambda x: x + 1)\nprint(f(1))\n"
+            "try:\n    njit(cache=True)(lambda x: x)\nexcept RuntimeError:\n    print('refused')\n")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["2", "refused"]

@@ -1,6 +1,6 @@
 """What the tree builder asks of a split or pruning criterion, and the 0-1 rule all of them share.
 
-The builder (`jetx.trainer.reward.fit.TreeGrower`, the splitter) owns the partition of the training
+The builder (`jetx.trainer.reward.builder.TreeGrower`, the splitter) owns the partition of the training
 timesteps and drives a criterion, as scikit-learn's splitter drives its `Criterion`: a **split
 criterion** names the next split (or says stop) and is told about every split made, so it can keep
 what is still valid of its search; a **pruning loss** scores the predicted returns of a tree and of
@@ -51,7 +51,7 @@ def zero_one_loss(ga: np.ndarray, gb: np.ndarray, p: np.ndarray) -> float | None
 
 
 class GrowerState(Protocol):
-    """The builder state a split criterion reads (growth-time node ids; see `fit.TreeGrower`)."""
+    """The builder state a split criterion reads (growth-time node ids; see `builder.TreeGrower`)."""
 
     Xt: np.ndarray          # [F, n] features of the training timesteps, feature-major
     order: np.ndarray       # [F, n] per-feature sort order; each leaf owns a sorted segment of it

@@ -10,9 +10,9 @@ the lowest node id, then feature, then threshold.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from jetx.trainer.reward.criteria.base import GrowerState
+from jetx.trainer.reward.jit import cached_njit
 
 
 class VarianceSplit:
@@ -56,7 +56,7 @@ GAIN_REL_TIE = 1e-10
 _GAIN_REL = 1.0 + GAIN_REL_TIE
 
 
-@njit(cache=True)
+@cached_njit()
 def best_split_var(
     Xt: np.ndarray,
     order: np.ndarray,

@@ -29,11 +29,11 @@ Kernel conventions (all arrays int64 / float64):
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from jetx.trainer.reward.criteria.base import GrowerState, is_wrong
+from jetx.trainer.reward.jit import cached_njit
 
-_is_wrong = njit(inline="always", cache=True)(is_wrong)
+_is_wrong = cached_njit(inline="always")(is_wrong)
 _BIG = np.iinfo(np.int64).max
 
 
@@ -163,7 +163,7 @@ class ZeroOneSplit:
 # -------------------------------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@cached_njit()
 def count_wrong(G: np.ndarray, pa: np.ndarray, pb: np.ndarray, sgn: np.ndarray, tol: float) -> int:
     """Number of strict preferences whose direction the returns G get wrong (ties count as wrong)."""
     w = 0
@@ -174,7 +174,7 @@ def count_wrong(G: np.ndarray, pa: np.ndarray, pb: np.ndarray, sgn: np.ndarray, 
 
 
 
-@njit(cache=True)
+@cached_njit()
 def _leaf_setup(
     order: np.ndarray,
     start: int,
@@ -254,7 +254,7 @@ def _leaf_setup(
     return B, C, S, LA, LB, wrong_now
 
 
-@njit(cache=True)
+@cached_njit()
 def _sweep_01(
     Xt: np.ndarray,
     order: np.ndarray,
@@ -438,7 +438,7 @@ def _sweep_01(
     return best, best_pos
 
 
-@njit(cache=True)
+@cached_njit()
 def _eval_candidate(
     order: np.ndarray,
     f: int,
@@ -478,7 +478,7 @@ def _eval_candidate(
     return w
 
 
-@njit(cache=True)
+@cached_njit()
 def best_splits_01(
     Xt: np.ndarray,
     order: np.ndarray,
@@ -658,7 +658,7 @@ def best_splits_01(
 
 
 
-@njit(cache=True)
+@cached_njit()
 def merge_wrong(
     cands: np.ndarray,
     left: np.ndarray,

@@ -40,11 +40,14 @@ class RewardLearner(Protocol):
 
     Attributes:
         name: the model name (`TrainConfig.model`).
+        policy: the PETS policy that flies with it (`jetx.trainer.pets.policies.make_policy`): 'learnt'
+            (plans on the model) or 'oracle' (plans on the task's oracle reward).
         fits_likelihood: whether the model is fitted to the Bradley-Terry likelihood of the preferences
             (then its negative log-likelihood is a metric of every update).
     """
 
     name: str
+    policy: str
     fits_likelihood: bool
 
     def initial_model(self, cfg: RunSettings) -> Any:
@@ -82,6 +85,7 @@ class TreeLearner:
     (paper section "Iterated Policy and Reward Learning": growing from the current tree locked in poor
     solutions)."""
 
+    policy = "learnt"
     fits_likelihood = False
 
     def __init__(self, name: str) -> None:
@@ -133,6 +137,7 @@ class NNLearner:
     """The paper's NN baseline: 100 more Adam steps per update, never reset (`jetx.trainer.reward.nn`)."""
 
     name = "nn"
+    policy = "learnt"
     fits_likelihood = True
 
     def initial_model(self, cfg: RunSettings) -> Any:
@@ -177,6 +182,7 @@ class OracleLearner:
     """No learning: PETS plans on the task's oracle reward (the ORR = 0 reference)."""
 
     name = "oracle"
+    policy = "oracle"
     fits_likelihood = False
 
     def initial_model(self, cfg: RunSettings) -> Any:

@@ -197,9 +197,8 @@ class _Loop:
 
         # 1. fly with the latest model
         t0 = time.perf_counter()
-        name = "oracle" if cfg.model == "oracle" else "learnt"
-        policy = make_policy(name, cfg.task, rs.fly, reward_model=self.model, config=planner_config(cfg.planner),
-                             dynamics=dynamics_for(cfg.task, cfg.dynamics))
+        policy = make_policy(self.learner.policy, cfg.task, rs.fly, reward_model=self.model,
+                             config=planner_config(cfg.planner), dynamics=dynamics_for(cfg.task, cfg.dynamics))
         tr = fly_episode(cfg.task, policy, rs.ic_seed)
         tr.info["policy"] = f"pets-{cfg.model}"
         tree_now = self.learner.as_tree(self.model)

@@ -19,6 +19,7 @@ def test_every_model_has_one_learner() -> None:
     assert all(isinstance(learner_for(name), TreeLearner) for name in RECIPES)
     assert isinstance(learner_for("nn"), NNLearner) and isinstance(learner_for("oracle"), OracleLearner)
     assert [learner_for(m).fits_likelihood for m in ("tree", "nn", "oracle")] == [False, True, False]
+    assert [learner_for(m).policy for m in ("tree-jetx", "nn", "oracle")] == ["learnt", "learnt", "oracle"]
     with pytest.raises(JetxError, match="unknown model 'cart'; models are: tree, tree-var"):
         learner_for("cart")
     with pytest.raises(JetxError, match="unknown model 'cart'"):

@@ -241,8 +241,8 @@ def fit_expert_tree(X: np.ndarray, traj: np.ndarray, a: np.ndarray, b: np.ndarra
     names = list(FEATURE_NAMES) if X.shape[1] == len(FEATURE_NAMES) else None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", TreeFitWarning)
-        tree = fit_reward_tree(X, traj, PreferencePairs(a, b, p), recipe_for("tree", return_sign=task_return_sign(task)),
-                               feature_names=names, rng=0)
+        recipe = recipe_for("tree", return_sign=task_return_sign(task))
+        tree = fit_reward_tree(X, traj, PreferencePairs(a, b, p), recipe, feature_names=names, rng=0)
     return tree, [str(w.message) for w in caught if issubclass(w.category, TreeFitWarning)]
 
 

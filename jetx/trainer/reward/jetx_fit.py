@@ -145,7 +145,8 @@ def _grow_chosen(data: FitData, recipe: JetxRecipe, rng: np.random.Generator,
     return _bt_path(data, recipe, data.ia, data.ib, data.p, n_moves, order), cv, t_cv
 
 
-def _leaf_rewards(data: FitData, grower: TreeGrower, crit: BradleyTerryGrowth) -> tuple[np.ndarray, LinearLeaves, np.ndarray, float]:
+def _leaf_rewards(data: FitData, grower: TreeGrower,
+                  crit: BradleyTerryGrowth) -> tuple[np.ndarray, LinearLeaves, np.ndarray, float]:
     """Per-node rewards on the scale of the paper's (training returns with std = mean length): (value,
     linear leaves in the features' own units, training returns G before scaling, scale)."""
     n_nodes = grower.n_nodes

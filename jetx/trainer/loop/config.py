@@ -128,7 +128,7 @@ class TrainConfig:
             raise JetxError(f"--epsilon must lie in [0, 1], got {self.epsilon}")
         if self.return_sign not in (None, "positive", "negative"):
             raise JetxError(f"return_sign must be 'positive', 'negative' or None, got {self.return_sign!r}")
-        self.tree_recipe  # validates alpha and max_leaves against the model's recipe
+        _ = self.tree_recipe  # alpha and max_leaves are checked by the model's recipe (JetxError)
         if self.nn_inputs not in ("raw", "running", "frozen"):
             raise JetxError(f"nn_inputs must be 'raw', 'running' or 'frozen', got {self.nn_inputs!r}")
         for name, top in (("planner_horizon", 1000), ("planner_iterations", 1000), ("planner_candidates", 1_000_000),

@@ -181,7 +181,7 @@ def speed(repeats: int) -> dict[str, Any]:
     import contextlib
     import io
 
-    from jetx.trainer.commands.query import query_command
+    from jetx.commands.query import query_command
     from jetx.trainer.reward.synth import synthetic_problem
     from jetx.trainer.reward.tabular import write_rows
 

@@ -44,7 +44,7 @@ def main() -> None:
 
     from jetx.trainer.loop.online import reference_settings, train
     from jetx.trainer.loop.orr_reference import load_reference
-    from jetx.trainer.commands.train import read_config_file
+    from jetx.trainer.loop.config import read_config_file
 
     episodes, prefs = (200, 1000) if args.full else (args.episodes, args.prefs)
     extra = read_config_file(args.config) if args.config else {}

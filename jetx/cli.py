@@ -33,10 +33,9 @@ def _root() -> None:
 @app.command()
 def version() -> None:
     """Print the versions of jetx and of the libraries its results depend on."""
-    from jetx.versions import versions
+    from jetx.commands.version import version_command
 
-    for name, ver in versions().items():
-        typer.echo(f"{name} {ver}")
+    version_command()
 
 
 # --- flight core ----------------------------------------------------------------------------------
@@ -52,7 +51,7 @@ def fly_cmd(
                                             "features, oracle reward) to this CSV file."),
 ) -> None:
     """Fly one episode on JSBSim's F-16 and print a per-step table of key features and the oracle reward."""
-    from jetx.trainer.commands.fly import fly_command
+    from jetx.commands.flight import fly_command
 
     fly_command(task, policy, seed, csv_file)
 
@@ -62,7 +61,7 @@ def demo_cmd(
     seed: int = typer.Option(0, "--seed", min=0, max=SEED_MAX, help="Seed of every episode, 0 <= seed < 2**32."),
 ) -> None:
     """Fly one random-policy episode of each task; one line each: steps, return, end reason, min altitude."""
-    from jetx.trainer.commands.fly import demo_command
+    from jetx.commands.flight import demo_command
 
     demo_command(seed)
 
@@ -136,7 +135,7 @@ def query_cmd(
                                "(as jetx fit; jetx: better pairs, a slower fit)."),
 ) -> None:
     """Print the next pairs of logged flights to ask an expert about (a,b,why as CSV), skipping answered ones."""
-    from jetx.trainer.commands.query import query_command
+    from jetx.commands.query import query_command
 
     query_command(trajectories, preferences, n, strategy, out, seed, features, split, sign, annotator, recipe)
 
@@ -171,10 +170,10 @@ def pretrain_cmd(
     ),
 ) -> None:
     """Pretrain the PETS dynamics ensemble of a task on uniform-random transitions."""
-    from jetx.trainer.pets.pretrain import pretrain_command
+    from jetx.commands.pretrain import pretrain_command
 
-    typer.echo(pretrain_command(task, transitions, steps, batch, out, data, deterministic, patience, seed,
-                                max_minutes, threads, init, activation))
+    pretrain_command(task, transitions, steps, batch, out, data, deterministic, patience, seed, max_minutes, threads,
+                     init, activation)
 
 
 # --- online learning: train / eval / runs ---------------------------------------------------------
@@ -211,13 +210,12 @@ def train_cmd(
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar or summary."),
 ) -> None:
     """Learn a reward model online from oracle preferences with a PETS agent (no options: a short demo)."""
-    from jetx.label.human import HumanAnnotator
-    from jetx.trainer.commands.train import train_command
+    from jetx.commands.training import train_command
 
     overrides = dict(task=task, model=model, episodes=episodes, prefs=prefs, seed=seed, beta=beta, gamma=gamma,
                      epsilon=epsilon, alpha=alpha, max_leaves=max_leaves, dynamics=dynamics, annotator=annotator,
                      query=query)
-    train_command(run, resume_dir, overrides, quiet, config_file=config, people=HumanAnnotator)
+    train_command(run, resume_dir, overrides, quiet, config_file=config)
 
 
 @app.command("eval")
@@ -229,7 +227,7 @@ def eval_cmd(
                                "the run's reference rollouts (same numbers, slower)."),
 ) -> None:
     """Oracle regret ratio of a run's final reward model: (oracle - model) / (oracle - random) medians."""
-    from jetx.trainer.commands.train import eval_command
+    from jetx.commands.training import eval_command
 
     eval_command(run, rollouts, as_json, fresh)
 
@@ -240,7 +238,7 @@ def runs_cmd(
     as_json: bool = typer.Option(False, "--json", help="One JSON object per run."),
 ) -> None:
     """List runs with their state: task, model, episodes and preferences done, status, last metrics."""
-    from jetx.trainer.commands.train import runs_command
+    from jetx.commands.training import runs_command
 
     runs_command(folder, as_json)
 

@@ -32,7 +32,7 @@ def main() -> None:
 
     from jetx.trainer.loop.online import reference_settings
     from jetx.trainer.loop.orr_reference import asset_path, build_reference
-    from jetx.trainer.commands.train import read_config_file
+    from jetx.trainer.loop.config import read_config_file
 
     extra = read_config_file(args.config) if args.config else {}
     cfg = with_overrides(TrainConfig(), {**extra, "task": args.task})

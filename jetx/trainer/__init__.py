@@ -10,8 +10,9 @@
   Start at `pets.policies` (`make_policy`), then `pets.agent`.
 * `jetx.trainer.loop`: the online loop (`jetx train`) and what it keeps: annotators' interface, the run
   store, metrics, evaluation (ORR) and its reference data. Start at `loop.online`.
-* `jetx.trainer.commands`: what the flying and training CLI commands do, minus argument parsing.
 
-Each sub-package imports only those before it in that list (the loop and the commands import the rest);
-none imports `jetx.explain`, `jetx.viz`, `jetx.label`, `jetx.sweep` or `jetx.cli`.
+Each sub-package imports only those before it in that list (the loop imports the rest);
+none imports `jetx.explain`, `jetx.viz`, `jetx.label`, `jetx.sweep` or `jetx.cli`. Nothing here prints
+or imports rich, typer or click: functions return data and report progress through callbacks, and the
+commands of `jetx.commands` do the printing.
 """

@@ -77,10 +77,10 @@ The step is 120 ``fdm.run()`` calls in a tight loop with no Python work between 
 read once at the end through cached property nodes. Only when the jet could reach the ground within the
 step (height minus the worst-case 1 s descent below a margin) does the loop check for ground contact every
 frame, so the frame when the jet touches is caught. An `EgoJet` loads its FDM once (~4 ms, about 4
-decision steps) and re-initialises it on later resets (~0.2 ms) after putting back exactly the state
-through which a used FDM would start differently from a new one (`EgoJet` explains which), so every
-episode is a pure function of its initial conditions and actions, bit for bit, whatever flew before.
-benchmarks/bench_sim.py measures both costs.
+decision steps; `jetx.trainer.flight.fdm`) and re-initialises it on later resets (~0.2 ms) after putting
+back exactly the state through which a used FDM would start differently from a new one
+(`jetx.trainer.flight.recondition` says which), so every episode is a pure function of its initial
+conditions and actions, bit for bit, whatever flew before. benchmarks/bench_sim.py measures both costs.
 
 Ends of flight (`EJStep.event`)
 -------------------------------
@@ -95,16 +95,14 @@ ground stops at that frame (the step is shorter than 1 s); a diverged step retur
 from __future__ import annotations
 
 import math
-import os
-import sys
-from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Iterator, Optional
+from typing import Optional
 
 import numpy as np
 
 from jetx.errors import JetxError
-from jetx.paths import ASSETS_DIR
+from jetx.trainer.flight.fdm import new_fdm, trimmer_messages_demoted
+from jetx.trainer.flight.recondition import Reconditioner, reuse_supported
 from jetx.trainer.flight.state import ACTION_DIM, ACTION_NAMES
 
 # FDM timing.
@@ -142,30 +140,6 @@ _R_PRIME = _WGS84_A / math.sqrt(1.0 - _WGS84_E2 * math.sin(_LAT0) ** 2)
 # Contact points of f16.xml: units 0-2 are the gear (nose, left and right main), 3-9 airframe structure.
 _N_GEAR = 3
 _N_CONTACTS = 10
-
-_devnull_fd: Optional[int] = None
-
-
-@contextmanager
-def _quiet_stdout() -> Iterator[None]:
-    """Silence C++ writes to stdout (JSBSim's start-up banner, trim messages) for the duration."""
-    global _devnull_fd
-    try:
-        fd = sys.stdout.fileno()
-    except (AttributeError, OSError, ValueError):  # stdout replaced by a non-file (some test runners)
-        yield
-        return
-    sys.stdout.flush()
-    if _devnull_fd is None:
-        _devnull_fd = os.open(os.devnull, os.O_WRONLY)
-    saved = os.dup(fd)
-    os.dup2(_devnull_fd, fd)
-    try:
-        yield
-    finally:
-        os.dup2(saved, fd)
-        os.close(saved)
-
 
 def check_action(action: object) -> np.ndarray:
     """`action` as a float64 array [4] in [-1, 1], else JetxError naming the problem.
@@ -274,25 +248,8 @@ class EgoJet:
 
     The first `reset` loads a JSBSim FDM (``FGFDMExec`` plus model load, ~4 ms); later resets re-use
     it after `_recondition` has put back, exactly, the three pieces of state through which a used
-    FDM would otherwise start a flight differently from a freshly loaded one (JSBSim 1.3.3, traced in
-    its source and confirmed bit for bit):
-
-    * the initial-condition object: its setters derive each value from the previous ones (wind and
-      attitude bookkeeping, the lat/lon read back from ECEF), so it is reloaded from
-      ``assets/jsbsim/recondition_zero.xml``, which sets position, attitude and velocity directly to
-      the values ``FGInitialCondition::InitializeIC`` gives a new FDM, after two setters have put its
-      latitude/altitude modes back to theirs;
-    * the centre of gravity: in the first frame of a reset the tank inertias are taken about the CG
-      of the frame before (``FGPropulsion::CalculateTankInertias`` runs before ``FGMassBalance::Run``),
-      which is (0, 0, 0) in a new FDM. One frame with the tanks empty and the pilot point mass moved
-      to cancel the empty-weight moment exactly makes the stored CG exactly 0 again; the tanks are
-      refilled by the reset and the point mass is restored;
-    * the kinematic FCS components: each frame they start from their output property (gear position,
-      surfaces, speed brake, hook, canopy), which a reset leaves alone, so those are put back to their
-      values as loaded (a used FDM would, for instance, start lowering the gear from "up" in the reset
-      frames, where a new one has it down); the two flap kinematics without an output property
-      (``fcs/tef-control``, ``fcs/lef-control``) keep their own position, and a trim-mode frame in a
-      state whose flap schedules command 0 (``assets/jsbsim/recondition_wash.xml``) puts it back to 0.
+    FDM would otherwise start a flight differently from a freshly loaded one
+    (`jetx.trainer.flight.recondition` says which and how).
 
     Everything else is reset by JSBSim's ``ResetToInitialConditions``. So an episode is a pure
     function of its initial conditions and actions, bit for bit, whatever the FDM flew before, as the
@@ -311,11 +268,11 @@ class EgoJet:
         self.trim_ok = False
         self.trim: dict[str, float] = {}
         self._reusable = False  # the FDM may be re-initialised by `_recondition` (else: load a new one)
+        self._reconditioner: Optional[Reconditioner] = None
 
     def _load(self) -> None:
         """A fresh FDM with the F-16 loaded, and cached property nodes for fast reads and writes."""
-        self.fdm = fdm = new_fdm()
-        self._reusable = _reuse_supported()
+        self.fdm = fdm = new_fdm(FDM_DT_S)
         pm = fdm.get_property_manager()
 
         def node(name: str):  # noqa: ANN202 - jsbsim's node type
@@ -336,79 +293,13 @@ class EgoJet:
         self._wow = [node(f"gear/unit[{i}]/WOW") for i in range(_N_GEAR)] + [
             node(f"contact/unit[{i}]/WOW") for i in range(_N_GEAR, _N_CONTACTS)
         ]
-        if self._reusable:
-            self._reusable = self._prepare_recondition(pm)
-
-    def _prepare_recondition(self, pm) -> bool:  # noqa: ANN001 - jsbsim's property manager
-        """Cache what `_recondition` needs: tank and point-mass nodes, the point masses as loaded, the
-        empty-weight moment. False (never re-use this FDM) if the model does not have what it needs."""
-        cancel = _empty_weight_moment()
-        if cancel is None:
-            return False
-        tanks, masses = [], []
-        while (n := pm.get_node(f"propulsion/tank[{len(tanks)}]/contents-lbs", False)) is not None:
-            tanks.append(n)
-        while (w := pm.get_node(f"inertia/pointmass-weight-lbs[{len(masses)}]", False)) is not None:
-            xyz = [pm.get_node(f"inertia/pointmass-location-{a}-inches[{len(masses)}]", False) for a in "XYZ"]
-            if any(n is None for n in xyz):
-                return False
-            masses.append((w, *xyz, w.get_double_value(), *(n.get_double_value() for n in xyz)))
-        cg = [pm.get_node(f"inertia/cg-{a}-in", False) for a in "xyz"]
-        kinematics = _fcs_kinematics()
-        if not masses or any(n is None for n in cg) or kinematics is None:
-            return False
-        # Kinematic FCS components start each frame from their output property (if they have one) or
-        # from their own value: both survive a reset, so their values as loaded are kept to restore.
-        held, free = [], []
-        for name, outputs in kinematics:
-            for prop in outputs or [name]:
-                n = pm.get_node(prop.lstrip("/"), False)
-                if n is None:
-                    return False
-                (held if outputs else free).append((n, n.get_double_value()))
-        self._tank_nodes, self._point_masses, self._cg_nodes = tanks, masses, cg
-        self._held_outputs, self._free_kinematics = held, free
-        self._cancel_moment = cancel
-        return True
+        self._reconditioner = Reconditioner.prepare(pm) if reuse_supported() else None
+        self._reusable = self._reconditioner is not None
 
     def _recondition(self) -> bool:
-        """Put the used FDM back into the state a freshly loaded one starts a flight from (class
-        docstring); True when it did, False when a new FDM has to be loaded instead."""
-        fdm = self.fdm
-        ic = fdm.get_ic()
-        # Centre of gravity exactly 0: tanks empty, the first point mass of weight 1 at minus the
-        # empty-weight moment (so EmptyWeight * CG_base + 1 * location = 0 exactly), the others weightless.
-        for n in self._tank_nodes:
-            n.set_double_value(0.0)
-        for k, (w, x, y, z, *_) in enumerate(self._point_masses):
-            w.set_double_value(1.0 if k == 0 else 0.0)
-            if k == 0:
-                for n, m in zip((x, y, z), self._cancel_moment):
-                    n.set_double_value(-m)
-        ok = ic.load(_RECONDITION_WASH_IC, False)
-        if ok:
-            # One trim-mode reset-less initialisation (2 frames, integration suspended): the mass model
-            # runs with the CG-cancelling masses and the flap kinematics jump to their (zero) commands.
-            fdm.set_trim_status(True)
-            fdm.run_ic()
-            fdm.set_trim_status(False)
-            ok = all(n.get_double_value() == 0.0 for n in self._cg_nodes) and all(
-                n.get_double_value() == v for n, v in self._free_kinematics
-            )
-        for n, v in self._held_outputs:  # gear, surfaces, speed brake, hook, canopy as loaded
-            n.set_double_value(v)
-        for w, x, y, z, w0, x0, y0, z0 in self._point_masses:
-            w.set_double_value(w0)
-            x.set_double_value(x0)
-            y.set_double_value(y0)
-            z.set_double_value(z0)
-        if not ok:
-            return False
-        # The initial-condition object as InitializeIC leaves it: latitude mode geocentric and altitude
-        # mode above sea level (these two setters), then position, attitude and velocity set directly.
-        fdm["ic/lat-gc-rad"] = 0.0
-        fdm["ic/h-sl-ft"] = 0.0
-        return bool(ic.load(_RECONDITION_ZERO_IC, False))
+        """Put the used FDM back into the state a freshly loaded one starts a flight from
+        (`jetx.trainer.flight.recondition`); True when it did, False when a new FDM has to be loaded."""
+        return self._reconditioner is not None and self._reconditioner.run(self.fdm)
 
     # ------------------------------------------------------------------------------------------------
     def reset(self, ic: InitialCondition) -> np.ndarray:
@@ -487,7 +378,7 @@ class EgoJet:
         self._initialise(0.0, 0.0, height, airspeed, 0.0, gamma, 0.0, 0.0, gear_down, 0.0, 0.0)
         fdm = self.fdm
         self._reusable = False  # the trimmer leaves state behind that `_recondition` does not cover
-        with _quiet_stdout():  # a failed trim prints to stdout
+        with trimmer_messages_demoted():  # a failed trim is reported by the None below
             try:
                 fdm.do_trim(0)  # longitudinal: alpha, throttle and pitch trim for steady flight on gamma
             except RuntimeError:
@@ -635,94 +526,6 @@ TRIM_GRID: dict[bool, tuple[float, float, float]] = {
 _TRIM_CACHE: dict[tuple[bool, int, int, int], Optional[tuple[float, float, float]]] = {}
 
 
-# FDM re-use (EgoJet._recondition): the JSBSim versions whose reset path it was traced in and tested
-# against; with any other version every reset loads a new FDM (slower, equally exact).
-_REUSE_JSBSIM_VERSIONS = ("1.3.3",)
-_ASSETS = str(ASSETS_DIR / "jsbsim")
-_RECONDITION_WASH_IC = os.path.join(_ASSETS, "recondition_wash.xml")
-_RECONDITION_ZERO_IC = os.path.join(_ASSETS, "recondition_zero.xml")
-_REUSE_SUPPORTED: Optional[bool] = None
-_EMPTY_WEIGHT_MOMENT: Optional[tuple[float, float, float]] = None
-
-
-def _reuse_supported() -> bool:
-    """True if EgoJet may re-use its FDM (a tested JSBSim version and the reset files present)."""
-    global _REUSE_SUPPORTED
-    if _REUSE_SUPPORTED is None:
-        import jsbsim
-
-        _REUSE_SUPPORTED = (
-            getattr(jsbsim, "__version__", "") in _REUSE_JSBSIM_VERSIONS
-            and os.path.isfile(_RECONDITION_WASH_IC)
-            and os.path.isfile(_RECONDITION_ZERO_IC)
-            and _empty_weight_moment() is not None
-        )
-    return _REUSE_SUPPORTED
-
-
-def _empty_weight_moment() -> Optional[tuple[float, float, float]]:
-    """EmptyWeight * CG_base (lbs in) of the F-16 as JSBSim computes it, from the model's
-    ``<mass_balance>``; None if the file or the units are not the expected ones."""
-    global _EMPTY_WEIGHT_MOMENT
-    if _EMPTY_WEIGHT_MOMENT is None:
-        import xml.etree.ElementTree as ET
-
-        import jsbsim
-
-        path = os.path.join(os.path.dirname(os.path.abspath(jsbsim.__file__)), "aircraft", "f16", "f16.xml")
-        try:
-            mb = ET.parse(path).getroot().find("mass_balance")
-            wt = mb.find("emptywt")
-            cg = next(e for e in mb.findall("location") if e.get("name") == "CG")
-            if wt.get("unit", "LBS") != "LBS" or cg.get("unit", "IN") != "IN":
-                return None
-            w = float(wt.text)
-            # Element-wise double products, as FGMassBalance::Run forms EmptyWeight*vbaseXYZcg.
-            _EMPTY_WEIGHT_MOMENT = tuple(w * float(cg.find(a).text) for a in "xyz")  # type: ignore[assignment]
-        except (OSError, ET.ParseError, AttributeError, StopIteration, TypeError, ValueError):
-            return None
-    return _EMPTY_WEIGHT_MOMENT
-
-
-def _fcs_kinematics() -> Optional[list[tuple[str, list[str]]]]:
-    """(name, output properties) of every kinematic or actuator component of the F-16's flight control
-    and systems files; None if they cannot be read."""
-    global _KINEMATICS
-    if _KINEMATICS is None:
-        import glob
-        import xml.etree.ElementTree as ET
-
-        import jsbsim
-
-        folder = os.path.join(os.path.dirname(os.path.abspath(jsbsim.__file__)), "aircraft", "f16")
-        found = []
-        try:
-            for path in [os.path.join(folder, "f16.xml"), *sorted(glob.glob(os.path.join(folder, "Systems", "*.xml")))]:
-                for tag in ("kinematic", "actuator"):
-                    for c in ET.parse(path).getroot().iter(tag):
-                        found.append((c.get("name"), [o.text.strip() for o in c.findall("output")]))
-        except (OSError, ET.ParseError, AttributeError):
-            return None
-        _KINEMATICS = found
-    return _KINEMATICS
-
-
-_KINEMATICS: Optional[list[tuple[str, list[str]]]] = None
-
-
-def new_fdm():  # noqa: ANN201 - jsbsim.FGFDMExec
-    """A new JSBSim FDM with the F-16 loaded, quiet, at dt = 1/120 s."""
-    import jsbsim  # imported here: ~50 ms, only paid by code that flies
-
-    with _quiet_stdout():  # the start-up banner prints once per process
-        fdm = jsbsim.FGFDMExec(None)
-        fdm.set_debug_level(0)
-        if not fdm.load_model("f16"):
-            raise JetxError("JSBSim could not load its F-16 model ('f16') from the jsbsim package")
-    fdm.set_dt(FDM_DT_S)
-    return fdm
-
-
 def trim_point(height: float, airspeed: float, gamma: float, gear_down: bool) -> Optional[tuple[float, float, float]]:
     """JSBSim's trim (alpha rad, pitch trim cmd, throttle cmd) for steady wings-level flight, or None.
 
@@ -785,21 +588,3 @@ def prefill_trim_table(
                     _TRIM_CACHE[key] = trim_point(ih * steps[0], iv * steps[1], ig * steps[2], bool(gear_down))
                 n += 1
     return n
-
-
-def raw_fdm_frame_rate(seconds: float = 2.0) -> float:
-    """Frames per second of the bare JSBSim F-16 (``fdm.run()`` in a loop, no jetx code), cruising."""
-    import time
-
-    jet = EgoJet()
-    jet.reset(InitialCondition(x=0.0, y=0.0, height=3000.0, airspeed=230.0, heading=0.0))
-    run = jet.fdm.run
-    frames = 0
-    t0 = time.perf_counter()
-    while True:
-        for _ in range(FRAMES_PER_STEP):
-            run()
-        frames += FRAMES_PER_STEP
-        el = time.perf_counter() - t0
-        if el >= seconds:
-            return frames / el

@@ -7,8 +7,10 @@ back (`load_config`) and how command-line overrides are checked against them.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
 from typing import Any
 
 from jetx.errors import JetxError
@@ -194,6 +196,23 @@ def load_config(store: RunStore) -> TrainConfig:
     if not isinstance(raw, dict):
         raise JetxError(f"{store.path}: not a `jetx train` run (no training settings)")
     return TrainConfig.from_dict(raw, source=str(store.path))
+
+
+def read_config_file(path: str | Path) -> dict[str, Any]:
+    """A JSON object of `TrainConfig` fields (`jetx train --config`); JetxError naming the file for anything else."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except OSError as exc:
+        raise JetxError(f"{path}: cannot read ({exc.strerror})")
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise JetxError(f"{path}: not JSON ({exc})")
+    if not isinstance(data, dict):
+        raise JetxError(f"{path}: expected a JSON object of training settings")
+    known = {f.name for f in fields(TrainConfig)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise JetxError(f"{path}: unknown settings {unknown}; known: {', '.join(sorted(known))}")
+    return data
 
 
 def check_overrides(cfg: TrainConfig, overrides: dict[str, Any]) -> None:

@@ -1,4 +1,4 @@
-"""The one registry of policies by name: what `jetx fly --policy`, the online loop and evaluation fly.
+"""The one registry of policies by name: what `jetx fly --policy` (`fly_policy`), the online loop and evaluation fly.
 
 * ``random``: uniform actions (`jetx.trainer.flight.policies.RandomPolicy`), the denominator of the
   oracle regret ratio;
@@ -21,6 +21,7 @@ import numpy as np
 from jetx.errors import JetxError
 from jetx.trainer.flight.policies import Policy, RandomPolicy
 from jetx.trainer.flight.task_names import check_task
+from jetx.trainer.flight.trajectory import Trajectory
 
 POLICIES: tuple[str, ...] = ("random", "oracle", "learnt")
 
@@ -60,3 +61,19 @@ def make_policy(
     model = OracleReward(task) if name == "oracle" else reward_model
     dyn = dynamics if dynamics is not None else pretrained_dynamics(task)
     return PetsAgent(dyn, model, rng, config, name=name, termination=success_termination(task))
+
+
+def fly_policy(task: str, name: str = "random", seed: int = 0) -> Trajectory:
+    """Fly one episode of `task` with the policy ``name`` (random or oracle) from the initial conditions of `seed`.
+
+    The policy's own randomness comes from `policy_rng(seed)`, so the whole episode is a function of
+    (task, policy, seed); the trajectory's ``info['policy']`` names the policy.
+    """
+    from jetx.trainer.flight.policies import policy_rng
+    from jetx.trainer.flight.tasks import check_seed, fly_episode
+
+    task = check_task(task)
+    seed = check_seed(seed)
+    traj = fly_episode(task, make_policy(name, task, policy_rng(seed)), seed)
+    traj.info["policy"] = name
+    return traj

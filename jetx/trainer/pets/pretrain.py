@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from jetx.errors import JetxError
-from jetx.trainer.pets.dynamics import ACTIVATIONS, DynamicsConfig, DynamicsEnsemble, save_dynamics, sim_fingerprint
+from jetx.trainer.pets.dynamics import DynamicsConfig, DynamicsEnsemble, save_dynamics
 from jetx.trainer.flight.state import ACTION_DIM, STATE_DIM, STATE_GROUPS
 
 
@@ -321,6 +321,15 @@ def prediction_errors(model: DynamicsEnsemble, data: Transitions, horizons: Sequ
     return out
 
 
+PretrainProgress = Callable[[str, int, int, dict[str, float]], None]
+"""How `pretrain` reports progress: called as ``(phase, done, total, stats)``. Phases, in order:
+``'collecting'`` (done of total random-policy transitions; first with done 0; skipped when the data is
+given or read from a cache), ``'training'`` (done of total gradient steps; first with done 0 and empty
+stats, then after every validation check with that check's stats: step, train_loss, val_loss, val_mse,
+seconds) and ``'trained'`` (once, done = total, stats ``{'best_val_mse': ...}``); then the errors are
+measured and the file written."""
+
+
 def pretrain(
     task: str,
     out: str | Path | None = None,
@@ -329,7 +338,7 @@ def pretrain(
     data: Transitions | None = None,
     data_path: str | Path | None = None,
     dtype: torch.dtype = torch.float16,
-    console: Any = None,
+    progress: PretrainProgress | None = None,
     init: str | Path | None = None,
 ) -> tuple[DynamicsEnsemble, dict[str, Any]]:
     """Collect random-policy transitions (unless ``data`` is given), train, evaluate and save.
@@ -342,7 +351,7 @@ def pretrain(
         data_path: a transitions cache (.npz): read when it exists (its first ``config.transitions``
             transitions), else the collected transitions are written there.
         dtype: storage dtype of the weights (float16 halves the file; measured to cost no accuracy).
-        console: a rich Console for the progress bars (None: a default one).
+        progress: told how collecting and training go (`PretrainProgress`); None: nothing is reported.
         init: a weights file of the same task to continue training from (its architecture and
             normalisation are kept; ``model_config`` is ignored; Adam restarts). The total step count is
             recorded.
@@ -350,9 +359,6 @@ def pretrain(
     Returns:
         (trained model, the metadata written with it).
     """
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-
     from jetx.trainer.pets.dynamics import default_weights_path
     from jetx.trainer.flight.task_names import check_task
 
@@ -360,14 +366,11 @@ def pretrain(
     config = config or PretrainConfig()
     model_config = model_config or DynamicsConfig()
     out = Path(out) if out is not None else default_weights_path(task)
-    console = console or Console(stderr=True)
-    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
-               TimeElapsedColumn(), TimeRemainingColumn())
     torch.manual_seed(config.seed)
     t0 = time.perf_counter()
     previous = _sigterm_as_interrupt()
     try:
-        return _pretrain(task, out, config, model_config, data, data_path, dtype, console, columns, t0, init)
+        return _pretrain(task, out, config, model_config, data, data_path, dtype, progress, t0, init)
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
@@ -387,43 +390,39 @@ def _sigterm_as_interrupt() -> Any:
 
 
 def _pretrain(task: str, out: Path, config: PretrainConfig, model_config: DynamicsConfig, data: Transitions | None,
-              data_path: str | Path | None, dtype: torch.dtype, console: Any, columns: tuple, t0: float,
+              data_path: str | Path | None, dtype: torch.dtype, progress: PretrainProgress | None, t0: float,
               init: str | Path | None = None) -> tuple[DynamicsEnsemble, dict[str, Any]]:
     from jetx.trainer.pets.dynamics import load_dynamics
 
-    from rich.progress import Progress
+    def tell(phase: str, done: int, total: int, stats: dict[str, float] | None = None) -> None:
+        if progress is not None:
+            progress(phase, done, total, stats or {})
 
-    with Progress(*columns, console=console, transient=False) as bar:
-        if data is None and data_path is not None and Path(data_path).exists():
-            data = Transitions.load(data_path)
-            if len(data) < config.transitions:
-                raise JetxError(f"{data_path} holds {len(data)} transitions, fewer than the {config.transitions} asked for")
-            data = data.subset(np.arange(len(data)) < config.transitions)
-        if data is None:
-            job = bar.add_task(f"collecting {task} transitions", total=config.transitions, info="")
-            data = collect_random(task, config.transitions, config.seed, lambda n: bar.update(job, completed=n))
-            if data_path is not None:
-                data.save(data_path)
-        collect_s = time.perf_counter() - t0
-        train, val = split_episodes(data, config.val_fraction, config.seed)
-        if init is not None:
-            model = load_dynamics(task, init)
-            # the saved weights are those of the best step of the earlier run(s)
-            steps_before = int(model.meta.get("total_steps", model.meta.get("best_step", 0)))
-            model_config = model.config
-        else:
-            model = DynamicsEnsemble(model_config, seed=config.seed)
-            steps_before = 0
-        job = bar.add_task("training dynamics ensemble", total=config.steps, info="")
-
-        def report(step: int, stats: dict[str, float]) -> None:
-            bar.update(job, completed=step, info=f"val mse {stats['val_mse']:.4f}")
-            if not console.is_terminal and step % (5 * config.eval_every) == 0:  # logs: a line now and then
-                console.print(f"step {step}: train loss {stats['train_loss']:.4f}, val loss {stats['val_loss']:.4f}, "
-                              f"val mse {stats['val_mse']:.4f}")
-
-        result = train_ensemble(model, train, val, config, report, keep_normalisation=init is not None)
-        bar.update(job, completed=config.steps, info=f"best val mse {min(result.val_mse):.4f}")
+    if data is None and data_path is not None and Path(data_path).exists():
+        data = Transitions.load(data_path)
+        if len(data) < config.transitions:
+            raise JetxError(f"{data_path} holds {len(data)} transitions, fewer than the {config.transitions} asked for")
+        data = data.subset(np.arange(len(data)) < config.transitions)
+    if data is None:
+        tell("collecting", 0, config.transitions)
+        data = collect_random(task, config.transitions, config.seed,
+                              lambda n: tell("collecting", n, config.transitions))
+        if data_path is not None:
+            data.save(data_path)
+    collect_s = time.perf_counter() - t0
+    train, val = split_episodes(data, config.val_fraction, config.seed)
+    if init is not None:
+        model = load_dynamics(task, init)
+        # the saved weights are those of the best step of the earlier run(s)
+        steps_before = int(model.meta.get("total_steps", model.meta.get("best_step", 0)))
+        model_config = model.config
+    else:
+        model = DynamicsEnsemble(model_config, seed=config.seed)
+        steps_before = 0
+    tell("training", 0, config.steps)
+    result = train_ensemble(model, train, val, config, lambda step, stats: tell("training", step, config.steps, stats),
+                            keep_normalisation=init is not None)
+    tell("trained", config.steps, config.steps, {"best_val_mse": min(result.val_mse)})
     errors = prediction_errors(model, val)
     meta = {
         "task": task,
@@ -449,71 +448,5 @@ def _pretrain(task: str, out: Path, config: PretrainConfig, model_config: Dynami
     return model, meta
 
 
-def pretrain_command(
-    task: str,
-    transitions: int = 100_000,
-    steps: int = 100_000,
-    batch: int = 256,
-    out: str | Path | None = None,
-    data: str | Path | None = None,
-    deterministic: bool = False,
-    patience: int = 10,
-    seed: int = 0,
-    max_minutes: float | None = None,
-    threads: int | None = 1,
-    init: str | Path | None = None,
-    activation: str = "relu",
-) -> str:
-    """`jetx pretrain`: check the options, pretrain, and return a summary of the validation errors.
-
-    ``activation`` names the hidden nonlinearity (`dynamics.ACTIVATIONS`); see docs/pets.md for why
-    'silu' trains better than the authors' (and the shipped files') 'relu'.
-
-    ``threads`` sets torch's intra-op threads (process-wide). The default 1 is deliberate: on this
-    project's shared 2-core machines two OpenMP threads ran training 6-20x *slower* than one whenever
-    other processes were busy (threads wait on each other); on an idle many-core machine pass more.
-    """
-    from jetx.trainer.flight.task_names import check_task
-
-    task = check_task(task)
-    if transitions < 1000:
-        raise JetxError(f"--transitions must be at least 1000, got {transitions}")
-    if steps < 1:
-        raise JetxError(f"--steps must be at least 1, got {steps}")
-    if not 1 <= batch <= transitions:
-        raise JetxError(f"--batch must be in [1, transitions={transitions}], got {batch}")
-    if patience < 0:
-        raise JetxError(f"--patience must be >= 0, got {patience}")
-    if max_minutes is not None and not max_minutes > 0:
-        raise JetxError(f"--max-minutes must be > 0, got {max_minutes}")
-    if data is not None and Path(data).suffix != ".npz":
-        raise JetxError(f"--data must be a .npz file, got {data}")
-    if activation not in ACTIVATIONS:
-        raise JetxError(f"--activation must be one of {', '.join(ACTIVATIONS)}, got {activation!r}")
-    if threads is not None:
-        if threads < 1:
-            raise JetxError(f"--threads must be >= 1, got {threads}")
-        torch.set_num_threads(threads)
-    cfg = PretrainConfig(transitions=transitions, steps=steps, batch=batch, patience=patience, seed=seed,
-                      max_seconds=None if max_minutes is None else 60.0 * max_minutes)
-    model_cfg = DynamicsConfig(probabilistic=not deterministic, activation=activation)
-    model, meta = pretrain(task, out, cfg, model_cfg, data_path=data, init=init)
-    from jetx.trainer.pets.dynamics import default_weights_path
-
-    path = Path(out) if out is not None else default_weights_path(task)
-    stop = f"{meta['steps_done']} steps" + (f" (stopped: {meta['stop_reason']})" if meta["stopped_early"] else "")
-    lines = [
-        f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB): {task}, {model.extra_repr()}, {stop}, "
-        f"best step {meta['best_step']}" + (f" (+{meta['steps_before']} before)" if meta["steps_before"] else "")
-        + f", {meta['train_seconds']:.0f} s training",
-        f"validation one-step MSE (normalised) per member: {', '.join(f'{v:.4f}' for v in meta['val_mse'])}",
-        "held-out random-policy RMSE (SI units), model / no-change baseline:",
-    ]
-    for k, res in meta["errors_random"].items():
-        parts = [f"{g} {res['model'][g]:.3g}/{res['no_change'][g]:.3g}" for g in res["model"]]
-        lines.append(f"  {k:>2}-step: " + ", ".join(parts))
-    return "\n".join(lines)
-
-
-__all__ = ["PretrainConfig", "Transitions", "collect_random", "split_episodes", "train_ensemble", "prediction_errors",
-           "pretrain", "pretrain_command", "TrainResult", "sim_fingerprint", "ACTION_DIM", "STATE_DIM"]
+__all__ = ["PretrainConfig", "PretrainProgress", "Transitions", "collect_random", "split_episodes", "train_ensemble",
+           "prediction_errors", "pretrain", "TrainResult", "ACTION_DIM", "STATE_DIM"]

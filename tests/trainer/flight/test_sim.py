@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from jetx.errors import JetxError
-from jetx.trainer.flight import sim
+from jetx.trainer.flight import recondition, sim
 from jetx.trainer.flight.sim import (
     FDM_DT_S,
     EgoJet,
@@ -310,7 +310,7 @@ def test_fdm_is_replaced_after_a_trimmer_run_or_with_an_untested_jsbsim(monkeypa
     jet.trim_point(3000.0, 230.0, 0.0, False)
     jet.reset(CRUISE)
     assert jet.fdm is not fdm  # the trimmer's leftovers are not trusted
-    monkeypatch.setattr(sim, "_REUSE_SUPPORTED", False)  # e.g. an untested JSBSim version
+    monkeypatch.setattr(recondition, "_REUSE_SUPPORTED", False)  # e.g. an untested JSBSim version
     jet._load()
     fdm = jet.fdm
     jet.reset(CRUISE)

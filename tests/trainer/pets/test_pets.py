@@ -505,7 +505,13 @@ def test_pretrain_on_given_data_writes_a_loadable_file_with_errors(tmp_path):
     data = _synthetic_transitions(n_episodes=12)
     out = tmp_path / "dyn.pt"
     cfg = PretrainConfig(steps=60, batch=32, eval_every=20, patience=0)
-    model, meta = pretrain("follow", out, cfg, TINY, data=data)
+    told = []
+    model, meta = pretrain("follow", out, cfg, TINY, data=data, progress=lambda *event: told.append(event))
+    # given data: no collecting; training from 0, a report per validation check, then 'trained'
+    assert [(phase, done, total) for phase, done, total, _ in told] == [
+        ("training", 0, 60), ("training", 20, 60), ("training", 40, 60), ("training", 60, 60), ("trained", 60, 60)]
+    assert told[0][3] == {} and set(told[1][3]) >= {"train_loss", "val_loss", "val_mse"}
+    assert told[-1][3] == {"best_val_mse": min(meta["val_mse"])}
     loaded = load_dynamics("follow", out)
     assert loaded.meta["steps_done"] == 60 and loaded.meta["stop_reason"] == "steps"
     errs = meta["errors_random"]
@@ -532,24 +538,6 @@ def test_training_stops_on_a_plateau():
     res = train_ensemble(model, train, val, PretrainConfig(steps=10_000, batch=16, eval_every=10, patience=3,
                                                         min_improvement=0.99))
     assert res.stop_reason == "plateau" and res.steps_done == 40
-
-
-@pytest.mark.parametrize(
-    "kwargs, message",
-    [
-        ({"task": "loop"}, "unknown task"),
-        ({"task": "chase", "transitions": 10}, "--transitions"),
-        ({"task": "chase", "batch": 0}, "--batch"),
-        ({"task": "chase", "steps": 0}, "--steps"),
-        ({"task": "chase", "data": "x.csv"}, "--data"),
-        ({"task": "chase", "max_minutes": -1.0}, "--max-minutes"),
-    ],
-)
-def test_pretrain_command_rejects_bad_options(kwargs, message):
-    from jetx.trainer.pets.pretrain import pretrain_command
-
-    with pytest.raises(JetxError, match=message):
-        pretrain_command(**kwargs)
 
 
 def test_transitions_skip_the_absorbing_failure_padding():

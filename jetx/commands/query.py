@@ -1,4 +1,4 @@
-"""What `jetx query` does, minus argument parsing: the next pairs to ask about logged flights.
+"""The `jetx query` command: the next pairs to ask about logged flights.
 
 For people with logged flights and no simulator: read a trajectories file and the preferences answered so
 far (`jetx fit`'s formats, `jetx.trainer.reward.tabular`; the preferences file may be absent or empty for

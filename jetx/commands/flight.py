@@ -1,6 +1,7 @@
 """The flight commands: `jetx fly` (one episode, a per-step table, optional CSV) and `jetx demo`.
 
-The CLI only parses options; these functions do the work and print with rich.
+The episode is flown by `jetx.trainer.pets.policies.fly_policy`; these functions print it with rich and
+write the CSV.
 
 CSV layout (`write_csv`): one row per time step t = 0..T (T = episode length in 1 s steps). Columns:
 ``step``, the 37 state values under `jetx.trainer.flight.state.state_names()` (the state *at* step t, i.e.
@@ -22,6 +23,7 @@ import numpy as np
 from jetx.errors import JetxError
 from jetx.trainer.flight.state import ACTION_NAMES, state_names
 from jetx.trainer.flight.trajectory import Trajectory
+from jetx.trainer.pets.policies import fly_policy
 
 # Per-task features shown in the `jetx fly` table (beside altitude, speed, g and thrust).
 _TABLE_FEATURES: dict[str, tuple[str, ...]] = {
@@ -62,25 +64,6 @@ def write_csv(traj: Trajectory, path: Path) -> None:
         raise JetxError(f"cannot write CSV file {path}: {exc.strerror or exc}") from None
 
 
-def fly(task: str, policy_name: str = "random", seed: int = 0) -> Trajectory:
-    """Fly one episode of `task` with the named policy from the initial conditions of `seed`.
-
-    The policy's own randomness comes from `policy_rng(seed)`, so the whole episode is a function of
-    (task, policy, seed).
-    """
-    from jetx.trainer.flight.policies import policy_rng
-    from jetx.trainer.pets.policies import make_policy
-    from jetx.trainer.flight.task_names import check_task
-    from jetx.trainer.flight.tasks import check_seed, fly_episode
-
-    task = check_task(task)
-    seed = check_seed(seed)
-    policy = make_policy(policy_name, task, policy_rng(seed))
-    traj = fly_episode(task, policy, seed)
-    traj.info["policy"] = policy_name
-    return traj
-
-
 def fly_command(task: str, policy_name: str, seed: int, csv_path: Optional[Path]) -> Trajectory:
     """`jetx fly`: fly, print the per-step table, the return and the end reason, optionally write CSV."""
     from rich.console import Console
@@ -91,7 +74,7 @@ def fly_command(task: str, policy_name: str, seed: int, csv_path: Optional[Path]
 
     if csv_path is not None and not Path(csv_path).parent.is_dir():
         raise JetxError(f"cannot write CSV file {csv_path}: folder {Path(csv_path).parent} does not exist")
-    traj = fly(task, policy_name, seed)
+    traj = fly_policy(task, policy_name, seed)
     if csv_path is not None:
         write_csv(traj, csv_path)
     shown = _TABLE_FEATURES[traj.task]
@@ -129,7 +112,7 @@ def demo_command(seed: int = 0) -> list[Trajectory]:
 
     out = []
     for task in TASKS:
-        traj = fly(task, "random", seed)
+        traj = fly_policy(task, "random", seed)
         out.append(traj)
         print(
             f"{task:<7} steps {traj.length:>2}  return {traj.oracle_return:>10.2f}  "

@@ -1,7 +1,8 @@
-"""What the `jetx train`, `jetx eval` and `jetx runs` commands do, minus argument parsing.
+"""The training commands: `jetx train`, `jetx eval` and `jetx runs`.
 
-`jetx/cli.py` only parses options and calls these; they choose the run folder, start or resume the
-loop (`jetx.trainer.loop.online`), draw the rich progress bar and print summaries.
+They choose the run folder, start or resume the loop (`jetx.trainer.loop.online`, which reports each
+episode through a callback), evaluate a run (`jetx.trainer.loop.evaluate`), draw the rich progress bars
+and print the summaries.
 """
 
 from __future__ import annotations
@@ -13,8 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from jetx.errors import JetxError
-from jetx.trainer.loop.annotators import PeopleFactory
-from jetx.trainer.loop.config import DEMO, TrainConfig, with_overrides
+from jetx.trainer.loop.config import DEMO, TrainConfig, read_config_file, with_overrides
 from jetx.trainer.loop.online import TrainResult, resume, train
 
 
@@ -75,31 +75,15 @@ def demo_run_dir(root: str | Path = "runs") -> Path:
     return path
 
 
-def read_config_file(path: str | Path) -> dict[str, Any]:
-    """A JSON object of `TrainConfig` fields; JetxError naming the file for anything else."""
-    from dataclasses import fields
-
-    try:
-        data = json.loads(Path(path).read_text())
-    except OSError as exc:
-        raise JetxError(f"{path}: cannot read ({exc.strerror})")
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise JetxError(f"{path}: not JSON ({exc})")
-    if not isinstance(data, dict):
-        raise JetxError(f"{path}: expected a JSON object of training settings")
-    known = {f.name for f in fields(TrainConfig)}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise JetxError(f"{path}: unknown settings {unknown}; known: {', '.join(sorted(known))}")
-    return data
-
-
 def train_command(run: str | None, resume_dir: str | None, overrides: dict[str, Any], quiet: bool,
-                  config_file: str | None = None, people: PeopleFactory | None = None) -> TrainResult:
+                  config_file: str | None = None) -> TrainResult:
     """`jetx train`: resume, demo (no options at all) or a new run with the paper's defaults.
 
-    `people` builds the annotator of runs labelled by people (see `jetx.trainer.loop.online.train`).
+    Runs labelled by people get their answers from `jetx label` sessions (`jetx.label.human.HumanAnnotator`,
+    the `people` of `jetx.trainer.loop.online.train`).
     """
+    from jetx.label.human import HumanAnnotator
+
     if config_file is not None:
         overrides = {**read_config_file(config_file), **{k: v for k, v in overrides.items() if v is not None}}
     if overrides.get("dynamics") is not None:  # absolute, so a resume from another folder finds it
@@ -113,8 +97,8 @@ def train_command(run: str | None, resume_dir: str | None, overrides: dict[str, 
         with RunStore.open(resume_dir, readonly=True) as store:
             cfg = load_config(store)
             start = len(store.online_episodes())
-        return _with_display(lambda prog, ref: resume(resume_dir, overrides, prog, ref, people), cfg, start, quiet,
-                             Path(resume_dir))
+        return _with_display(lambda prog, ref: resume(resume_dir, overrides, prog, ref, HumanAnnotator), cfg, start,
+                             quiet, Path(resume_dir))
     given = {k: v for k, v in overrides.items() if v is not None}
     if not given and run is None:
         cfg, run_dir = DEMO, demo_run_dir()
@@ -126,7 +110,7 @@ def train_command(run: str | None, resume_dir: str | None, overrides: dict[str, 
         cfg = with_overrides(TrainConfig(), overrides)
         name = f"{cfg.task}-{cfg.model}-{cfg.seed}" + ("" if cfg.query == "random" else f"-{cfg.query}")
         run_dir = Path(run) if run is not None else Path("runs") / name
-    return _with_display(lambda prog, ref: train(cfg, run_dir, prog, ref, people), cfg, 0, quiet, run_dir)
+    return _with_display(lambda prog, ref: train(cfg, run_dir, prog, ref, HumanAnnotator), cfg, 0, quiet, run_dir)
 
 
 def _with_display(fn: Any, cfg: TrainConfig, start: int, quiet: bool, run_dir: Path) -> TrainResult:

@@ -75,7 +75,7 @@ def test_jetx_query_round_trips_with_jetx_fit(tmp_path, capsys, strategy, recipe
     first = cli(args, capsys)
     assert cli(args, capsys)[1] == first[1] and len(read_pairs(first[1])) == 3
     # the recipe reaches the strategy: the pairs are those of its trees
-    from jetx.trainer.commands.query import query_files
+    from jetx.commands.query import query_files
     from jetx.trainer.loop.query import FitSettings, QueryData, candidate_pairs, select_pairs
     from jetx.trainer.reward.tabular import load_preferences, load_trajectories
 

@@ -16,7 +16,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jetx.cli import main
 from jetx.trainer.reward.tree import SCHEMA_VERSION
 from jetx.viz.scene.sample_run import make_sample_run
 
@@ -47,16 +46,6 @@ def _digest(paths: list[Path]) -> dict[str, str]:
                 continue
             out[str(p)] = hashlib.sha256(p.read_bytes()).hexdigest()
     return out
-
-
-def _run(args: list[str], capsys) -> tuple[int, str]:
-    capsys.readouterr()
-    try:
-        main(args)
-        code = 0
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    return code, capsys.readouterr().err
 
 
 def _assert_one_error_line(args, code, err):
@@ -100,11 +89,11 @@ def _store_commands(run: Path, tmp: Path) -> list[list[str]]:
             ["train", "--resume", r]]
 
 
-def test_damaged_stores_are_refused_and_left_alone(damaged_runs, tmp_path, capsys):
+def test_damaged_stores_are_refused_and_left_alone(damaged_runs, tmp_path, run_cli):
     for name, run in damaged_runs.items():
         before = _digest([run])
         for args in _store_commands(run, tmp_path):
-            code, err = _run(args, capsys)
+            code, _, err = run_cli(args)
             _assert_one_error_line(args, code, err)
         assert _digest([run]) == before, name
 
@@ -161,17 +150,17 @@ def _tree_commands(path: Path, tmp: Path) -> list[list[str]]:
             ["explain", p, "--trajectories", TRAJ_CSV, "--preferences", PREF_CSV]]
 
 
-def test_bad_tree_files_are_refused(tmp_path, capsys):
+def test_bad_tree_files_are_refused(tmp_path, run_cli):
     for name, data in _bad_trees().items():
         path = tmp_path / f"{name}.json"
         path.write_bytes(data)
         for args in _tree_commands(path, tmp_path):
-            code, err = _run(args, capsys)
+            code, _, err = run_cli(args)
             _assert_one_error_line(args, code, err)
         assert path.read_bytes() == data
 
 
-def test_generated_tree_mutations_never_trace_back(tmp_path, capsys):
+def test_generated_tree_mutations_never_trace_back(tmp_path, run_cli):
     rng = np.random.default_rng(17)
     junk = [None, -1, 0, 7, 10**30, -2.5, "x", [], {}, True, 1e308]
     for k in range(40):
@@ -184,13 +173,13 @@ def test_generated_tree_mutations_never_trace_back(tmp_path, capsys):
             text = text[: int(rng.integers(1, len(text)))]
         path = tmp_path / f"m{k}.json"
         path.write_text(text)
-        code, err = _run(["score", "--tree", str(path), "--trajectories", TRAJ_CSV], capsys)
+        code, _, err = run_cli(["score", "--tree", str(path), "--trajectories", TRAJ_CSV])
         assert "Traceback" not in err, (text, err)
         if code != 0:
             _assert_one_error_line(text, code, err)
 
 
-def test_out_of_range_options_are_refused_with_their_range(good_run, tmp_path, capsys):
+def test_out_of_range_options_are_refused_with_their_range(good_run, tmp_path, run_cli):
     r = str(good_run)
     tree = tmp_path / "t.json"
     tree.write_text(json.dumps(_tree_dict()))
@@ -227,7 +216,7 @@ def test_out_of_range_options_are_refused_with_their_range(good_run, tmp_path, c
         (["nosuchcommand"], "nosuchcommand"),
     ]
     for args, named in cases:
-        code, err = _run(args, capsys)
+        code, _, err = run_cli(args)
         _assert_one_error_line(args, code, err)
         assert named.lower() in err.lower(), (args, err)
     assert _digest([good_run, tree]) == before

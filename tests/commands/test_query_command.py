@@ -9,7 +9,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jetx.cli import main
 from jetx.trainer.loop.query import STRATEGIES
 from jetx.trainer.reward.synth import synthetic_problem
 from jetx.trainer.reward.tabular import write_rows
@@ -28,23 +27,12 @@ def write_problem(tmp_path: Path, pr) -> Path:
     return path
 
 
-def cli(argv: list[str], capsys) -> tuple[int, str, str]:
-    """Run the CLI in-process: (exit code, stdout, stderr)."""
-    try:
-        main(argv)
-        code = 0
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
 def read_pairs(text: str) -> list[dict[str, str]]:
     return list(csv.DictReader(io.StringIO(text)))
 
 
 @pytest.mark.parametrize("strategy, recipe", [(s, "paper") for s in STRATEGIES] + [("structure", "jetx")])
-def test_jetx_query_round_trips_with_jetx_fit(tmp_path, capsys, strategy, recipe):
+def test_jetx_query_round_trips_with_jetx_fit(tmp_path, run_cli, strategy, recipe):
     pr = problem(n_traj=20, n_prefs=0)
     tpath = write_problem(tmp_path, pr)
     ret = np.bincount(pr.traj, weights=pr.true_reward)
@@ -53,9 +41,9 @@ def test_jetx_query_round_trips_with_jetx_fit(tmp_path, capsys, strategy, recipe
     answered: list[tuple[int, int, float]] = []
     for round_ in range(3):
         out = tmp_path / f"pairs{round_}.csv"
-        code, printed, err = cli(["query", "--trajectories", str(tpath), "--preferences", str(ppath), "--n", "8",
-                                  "--strategy", strategy, "--out", str(out), "--sign", "negative",
-                                  "--recipe", recipe], capsys)
+        code, printed, err = run_cli(["query", "--trajectories", str(tpath), "--preferences", str(ppath), "--n", "8",
+                                      "--strategy", strategy, "--out", str(out), "--sign", "negative",
+                                      "--recipe", recipe])
         rows = read_pairs(printed)
         assert code == 0 and read_pairs(out.read_text()) == rows and len(rows) == 8 and all(r["why"] for r in rows)
         assert "8 pairs by" in err
@@ -65,15 +53,15 @@ def test_jetx_query_round_trips_with_jetx_fit(tmp_path, capsys, strategy, recipe
         answered += [(a, b, 1.0 if ret[a] > ret[b] else 0.0 if ret[a] < ret[b] else 0.5) for a, b in got]
         write_rows({"a": np.array([x[0] for x in answered]), "b": np.array([x[1] for x in answered]),
                     "p": np.array([x[2] for x in answered])}, ppath)
-        code, printed, _ = cli(["fit", "--trajectories", str(tpath), "--preferences", str(ppath), "--out",
-                                str(tmp_path / "tree.json"), "--sign", "negative"], capsys)
+        code, printed, _ = run_cli(["fit", "--trajectories", str(tpath), "--preferences", str(ppath), "--out",
+                                    str(tmp_path / "tree.json"), "--sign", "negative"])
         assert code == 0 and "reward tree" in printed
     assert len({(min(a, b), max(a, b)) for a, b, _ in answered}) == 24
     # no preferences file at all is a first round too, and the same seed gives the same pairs
     args = ["query", "--trajectories", str(tpath), "--n", "3", "--strategy", strategy, "--seed", "4",
             "--recipe", recipe]
-    first = cli(args, capsys)
-    assert cli(args, capsys)[1] == first[1] and len(read_pairs(first[1])) == 3
+    first = run_cli(args)
+    assert run_cli(args)[1] == first[1] and len(read_pairs(first[1])) == 3
     # the recipe reaches the strategy: the pairs are those of its trees
     from jetx.commands.query import query_files
     from jetx.trainer.loop.query import FitSettings, QueryData, candidate_pairs, select_pairs
@@ -97,18 +85,18 @@ def test_jetx_query_round_trips_with_jetx_fit(tmp_path, capsys, strategy, recipe
     (["--recipe", "cart"], "--recipe must be paper or jetx, got 'cart'"),
     (["--recipe", "jetx", "--split", "var"], "--split var belongs to the paper recipe"),
 ])
-def test_jetx_query_bad_input_is_one_line_exit_2(tmp_path, capsys, args, message):
+def test_jetx_query_bad_input_is_one_line_exit_2(tmp_path, run_cli, args, message):
     pr = problem(n_traj=10, n_prefs=5)
     tpath = write_problem(tmp_path, pr)
     bad = tmp_path / "bad.csv"
     bad.write_text("a,b,p\n1,2,1\n99,3,0\n")
     args = [str(bad) if x == "BAD" else x for x in args]
-    code, _, err = cli(["query", "--trajectories", str(tpath), *args], capsys)
+    code, _, err = run_cli(["query", "--trajectories", str(tpath), *args])
     lines = err.strip().splitlines()
     assert code == 2 and len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0]
 
 
-def test_train_refuses_an_unknown_strategy(tmp_path, capsys):
-    code, _, err = cli(["train", "--query", "best", "--run", str(tmp_path / "x")], capsys)
+def test_train_refuses_an_unknown_strategy(tmp_path, run_cli):
+    code, _, err = run_cli(["train", "--query", "best", "--run", str(tmp_path / "x")])
     lines = err.strip().splitlines()
     assert code == 2 and len(lines) == 1 and "unknown query strategy 'best'" in lines[0]

@@ -27,14 +27,6 @@ COMMANDS = [
 ]
 
 
-def jetx(capsys, *args: str) -> tuple[int, str, str]:
-    """Run the CLI in-process: (exit code, stdout, stderr)."""
-    with pytest.raises(SystemExit) as exc:
-        main(["explain", *args])
-    out = capsys.readouterr()
-    return int(exc.value.code or 0), out.out, out.err
-
-
 @pytest.fixture
 def run_dir(tmp_path, monkeypatch):
     fx.build_run(tmp_path / "run")
@@ -43,10 +35,10 @@ def run_dir(tmp_path, monkeypatch):
     return tmp_path
 
 
-def test_text_snapshot(run_dir, capsys):
+def test_text_snapshot(run_dir, run_cli):
     parts = []
     for args in COMMANDS:
-        code, out, err = jetx(capsys, *args)
+        code, out, err = run_cli(["explain", *args])
         assert code == 0 and err == "", (args, err)
         parts.append(f"$ jetx explain {' '.join(args)}\n{out}")
     text = "\n".join(parts)
@@ -57,18 +49,18 @@ def test_text_snapshot(run_dir, capsys):
     assert text == SNAPSHOT.read_text(encoding="utf-8")
 
 
-def test_json_output_matches_the_library(run_dir, capsys):
+def test_json_output_matches_the_library(run_dir, run_cli):
     from jetx.explain import load_run_source, story
 
-    code, out, _ = jetx(capsys, "run", "--traj", "12", "--json")
+    code, out, _ = run_cli(["explain", "run", "--traj", "12", "--json"])
     assert code == 0
     d = json.loads(out)
     expect = story(load_run_source("run"), 12).to_dict()
     assert d["segments"] == expect["segments"] and d["predicted_return"] == 3.5
     assert [s["leaf"] for s in d["segments"]] == [1, 5]
-    code, out, _ = jetx(capsys, "run", "--compare", "1", "2", "--json")
+    code, out, _ = run_cli(["explain", "run", "--compare", "1", "2", "--json"])
     assert json.loads(out)["won"] == {"1": 0, "2": 3, "tie": 0}
-    code, out, _ = jetx(capsys, "run", "--leaf", "1", "--markdown")
+    code, out, _ = run_cli(["explain", "run", "--leaf", "1", "--markdown"])
     assert out.startswith("### Leaf 1 of 5: reward +1.00") and "| 10 | 1 | 33.3% |" in out
 
 
@@ -86,17 +78,17 @@ def test_json_output_matches_the_library(run_dir, capsys):
     (["run", "--trajectories", "T.csv"], "error: run is a run: --trajectories/--preferences only go with a tree JSON"),
     (["run", "--task", "loop"], "error: unknown task 'loop'; tasks are: follow, chase, land"),
 ])
-def test_bad_input_is_one_line_and_exit_2(run_dir, capsys, args, message):
-    code, out, err = jetx(capsys, *args)
+def test_bad_input_is_one_line_and_exit_2(run_dir, run_cli, args, message):
+    code, out, err = run_cli(["explain", *args])
     assert code == 2 and out == ""
     assert err.startswith(message) and err.count("\n") == 1, err
 
 
-def test_tree_json_target(run_dir, capsys):
+def test_tree_json_target(run_dir, run_cli):
     fx.make_tree().save("tree.json")
-    code, out, _ = jetx(capsys, "tree.json", "--leaf", "3")
+    code, out, _ = run_cli(["explain", "tree.json", "--leaf", "3"])
     assert code == 0 and "sum of contributions +3.00 = leaf reward +3.00" in out
-    code, _, err = jetx(capsys, "tree.json", "--traj", "10")
+    code, _, err = run_cli(["explain", "tree.json", "--traj", "10"])
     assert code == 2 and "pass --trajectories" in err
 
 
@@ -113,36 +105,36 @@ def _write_files(folder: Path, shuffle: bool = True) -> None:
     (folder / "P.csv").write_text("a,b,p,annotator\n" + "".join(f"{a},{b},{p},{w}\n" for a, b, p, w in fx.PREFS))
 
 
-def test_tree_json_with_fit_inputs(run_dir, capsys):
+def test_tree_json_with_fit_inputs(run_dir, run_cli):
     _write_files(run_dir)
     fx.make_tree().save("tree.json")
     files = ["--trajectories", "T.csv", "--preferences", "P.csv"]
-    code, out, err = jetx(capsys, "tree.json", *files, "--traj", "10")
+    code, out, err = run_cli(["explain", "tree.json", *files, "--traj", "10"])
     assert code == 0, err
-    _, from_run, _ = jetx(capsys, "run", "--traj", "10")
+    _, from_run, _ = run_cli(["explain", "run", "--traj", "10"])
     # the same story (oracle rewards from the oracle_reward column) with the tree JSON's header
     assert out.splitlines()[2:] == from_run.splitlines()[2:] and out.splitlines()[1] == "[tree.json]"
-    code, out, _ = jetx(capsys, "tree.json", *files, "--compare", "3", "5", "--json")
+    code, out, _ = run_cli(["explain", "tree.json", *files, "--compare", "3", "5", "--json"])
     d = json.loads(out)
     assert d["won"] == {"3": 4, "5": 0, "tie": 1} and [r["id"] for r in d["preferences"]] == [1, 2, 3, 6, 7]
     assert d["preferences"][-1]["annotator"] == "alice"
-    code, out, _ = jetx(capsys, "tree.json", *files, "--task", "chase")
+    code, out, _ = run_cli(["explain", "tree.json", *files, "--task", "chase"])
     assert code == 0 and "possible causal confusion): speed" in out and "correlation 0.801" in out
 
 
-def test_tree_json_finds_the_inputs_jetx_fit_recorded(run_dir, capsys):
+def test_tree_json_finds_the_inputs_jetx_fit_recorded(run_dir, run_cli):
     sub = run_dir / "fit"
     sub.mkdir()
     _write_files(sub)
     tree = fx.make_tree()
     tree.fit_info["inputs"] = {"trajectories": "T.csv", "preferences": "P.csv"}
     tree.save(str(sub / "tree.json"))
-    code, out, err = jetx(capsys, "fit/tree.json", "--traj", "12")  # run from the parent folder
+    code, out, err = run_cli(["explain", "fit/tree.json", "--traj", "12"])  # run from the parent folder
     assert code == 0, err
     assert "t=2-4  leaf 5" in out and "note: trajectories read from fit/T.csv" in out
 
 
-def test_jetx_fit_output_is_explained_exactly(run_dir, capsys):
+def test_jetx_fit_output_is_explained_exactly(run_dir, capsys, run_cli):
     _write_files(run_dir, shuffle=False)
     for recipe in ("paper", "jetx"):
         with pytest.raises(SystemExit) as exc:
@@ -155,7 +147,7 @@ def test_jetx_fit_output_is_explained_exactly(run_dir, capsys):
 
     n = RewardTree.load("paper.json").n_leaves
     for leaf in range(1, n + 1):
-        code, out, err = jetx(capsys, "paper.json", "--leaf", str(leaf), "--json")
+        code, out, err = run_cli(["explain", "paper.json", "--leaf", str(leaf), "--json"])
         assert code == 0, err
         d = json.loads(out)
         assert abs(d["residual"]) < 1e-9 and d["n_trajectories"] >= 1
@@ -163,7 +155,7 @@ def test_jetx_fit_output_is_explained_exactly(run_dir, capsys):
     assert src.has_data and len(src.prefs) == len(fx.PREFS)
     assert leaf_trace(src, 1).contribution_sum == pytest.approx(src.tree.leaf_reward(1))
     # the jetx recipe's rewards are fitted to the preferences: the trace says so and claims no sum
-    code, out, err = jetx(capsys, "jetx.json", "--leaf", "1")
+    code, out, err = run_cli(["explain", "jetx.json", "--leaf", "1"])
     assert code == 0, err
     assert "fitted jointly to the preferences" in out and "residual" not in out
 
@@ -172,8 +164,8 @@ def test_jetx_fit_output_is_explained_exactly(run_dir, capsys):
     ("traj,t,alt,dist\n10,0,1,2\n", "T.csv: no feature column(s) 'speed'"),
     ("traj,t,alt,dist,speed\n10,0,1,2,x\n", "T.csv row 1, column 'speed'"),
 ])
-def test_bad_trajectory_files(run_dir, capsys, content, message):
+def test_bad_trajectory_files(run_dir, run_cli, content, message):
     (run_dir / "T.csv").write_text(content)
     fx.make_tree().save("tree.json")
-    code, _, err = jetx(capsys, "tree.json", "--trajectories", "T.csv")
+    code, _, err = run_cli(["explain", "tree.json", "--trajectories", "T.csv"])
     assert code == 2 and message in err and err.count("\n") == 1, err

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 import explain_fixture as fx
-from jetx.cli import main
 from jetx.errors import JetxError
 from jetx.explain.verify import OPERATORS, parse_region, verify_tree
 from jetx.trainer.reward.tree import LeafProvenance, RewardTree
@@ -175,34 +174,24 @@ def test_bad_conditions(conds, message):
         parse_region(conds, fx.NAMES)
 
 
-def cli(capsys, *args: str) -> tuple[int, str, str]:
-    try:
-        main(["verify", *args])
-        code = 0
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    out = capsys.readouterr()
-    return code, out.out, out.err
-
-
-def test_cli_on_a_run_and_a_tree_json(tmp_path, capsys, monkeypatch):
+def test_cli_on_a_run_and_a_tree_json(tmp_path, run_cli, monkeypatch):
     fx.build_run(tmp_path / "run")
     monkeypatch.chdir(tmp_path)
-    code, out, _ = cli(capsys, "run", "alt < 50")
+    code, out, _ = run_cli(["verify", "run", "alt < 50"])
     assert code == 0
     assert "region: alt < 50   [run, update 2 of 2 (task chase)]" in out
     assert "every reward inside is below every reward outside: no" in out
     assert "training timesteps in the region: 3 of 14 (21.4%)" in out
-    code, out, _ = cli(capsys, "run", "alt < 50", "dist >= 10", "--json")
+    code, out, _ = run_cli(["verify", "run", "alt < 50", "dist >= 10", "--json"])
     data = json.loads(out)
     assert code == 0 and data["region"] == ["alt < 50", "dist >= 10"] and data["inside_below_outside"] is False
     assert [x["leaf"] for x in data["leaves"]] == [1] and data["train_steps_in_region"] == [3, 3]
     fx.make_tree().save(str(tmp_path / "tree.json"))
-    code, out, _ = cli(capsys, "tree.json", "alt >= 50 and dist >= 73")
+    code, out, _ = run_cli(["verify", "tree.json", "alt >= 50 and dist >= 73"])
     assert code == 0 and "between 5 and 5 of 14" not in out and "training timesteps in the region: 5 of 14" in out
     for args, message in ((["run", "alt ~ 5"], "unknown operator"), (["run", "foo < 5"], "unknown feature 'foo'"),
                           (["run", "alt < 5", "alt > 6"], "the region is empty"),
                           (["nowhere.json", "alt < 5"], "no such run folder")):
-        code, _, err = cli(capsys, *args)
+        code, _, err = run_cli(["verify", *args])
         lines = err.strip().splitlines()
         assert code == 2 and len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0]

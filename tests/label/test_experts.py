@@ -9,7 +9,6 @@ import math
 import numpy as np
 import pytest
 
-from jetx.cli import main
 from jetx.errors import JetxError
 from jetx.label.experts import (
     compare_experts, consistency, experts_html, fit_temperature, format_report, verdict, verdicts,
@@ -88,27 +87,15 @@ def test_temperature_mle_recovers_a_known_beta():
     assert fit_temperature(np.zeros(0), np.zeros(0), 1.0).beta is None
 
 
-def run_cli(args: list[str]) -> None:
-    with pytest.raises(SystemExit) as exc:
-        main(args)
-    assert exc.value.code in (0, None)
-
-
-def test_cli_json_text_trees_and_errors(two_experts, tmp_path, capsys):
-    run_cli(["experts", str(two_experts), "--json", "--save-trees", str(tmp_path / "trees")])
-    out = json.loads(capsys.readouterr().out)
+def test_cli_json_text_trees_and_errors(two_experts, tmp_path, run_cli):
+    out = json.loads(run_cli.ok(["experts", str(two_experts), "--json", "--save-trees", str(tmp_path / "trees")]).out)
     assert out["agreement"]["alice"]["bob"]["rate"] == pytest.approx(0.4)
     assert out["consistency"]["bob"]["cyclic_rate"] == 1.0
     assert sorted(p.name for p in (tmp_path / "trees").iterdir()) == ["alice.json", "bob.json"]
-    run_cli(["experts", str(two_experts), "--annotator", "bob"])
-    assert "1 expert" in capsys.readouterr().out
+    assert "1 expert" in run_cli.ok(["experts", str(two_experts), "--annotator", "bob"]).out
     for args, msg in ((["experts", str(two_experts), "--annotator", "carol"], "no answers by 'carol'"),
                       (["experts", str(tmp_path / "nothing")], "no such run")):
-        with pytest.raises(SystemExit) as exc:
-            main(args)
-        assert exc.value.code == 2
-        err = capsys.readouterr().err.strip()
-        assert msg in err and "\n" not in err
+        assert msg in run_cli.error(args)
 
 
 def test_no_preferences_is_an_error_and_a_single_annotator_has_no_report_section(tmp_path, two_experts):
@@ -134,28 +121,23 @@ def write_csvs(tmp_path):
     return traj, prefs, only_alice
 
 
-def test_fit_annotator_learns_one_experts_tree(tmp_path, capsys):
+def test_fit_annotator_learns_one_experts_tree(tmp_path, run_cli):
     from jetx.trainer.reward.tree import RewardTree
 
     traj, prefs, only_alice = write_csvs(tmp_path)
-    run_cli(["fit", "--trajectories", str(traj), "--preferences", str(prefs), "--annotator", "alice",
-             "--out", str(tmp_path / "alice.json")])
-    run_cli(["fit", "--trajectories", str(traj), "--preferences", str(only_alice), "--out", str(tmp_path / "ref.json")])
-    capsys.readouterr()
+    run_cli.ok(["fit", "--trajectories", str(traj), "--preferences", str(prefs), "--annotator", "alice",
+                "--out", str(tmp_path / "alice.json")])
+    run_cli.ok(["fit", "--trajectories", str(traj), "--preferences", str(only_alice), "--out", str(tmp_path / "ref.json")])
     alice, ref = RewardTree.load(str(tmp_path / "alice.json")), RewardTree.load(str(tmp_path / "ref.json"))
     np.testing.assert_array_equal(alice.threshold, ref.threshold)
     np.testing.assert_array_equal(alice.value, ref.value)
     assert alice.fit_info["inputs"]["annotator"] == "alice"
-    with pytest.raises(SystemExit) as exc:
-        main(["fit", "--trajectories", str(traj), "--preferences", str(prefs), "--annotator", "carol",
-              "--out", str(tmp_path / "c.json")])
-    assert exc.value.code == 2
-    err = capsys.readouterr().err
+    err = run_cli.error(["fit", "--trajectories", str(traj), "--preferences", str(prefs), "--annotator", "carol",
+                         "--out", str(tmp_path / "c.json")])
     assert "no preferences by annotator 'carol' (annotators: alice, bob)" in err
-    with pytest.raises(SystemExit):
-        main(["fit", "--trajectories", str(traj), "--preferences", str(only_alice), "--annotator", "alice",
-              "--out", str(tmp_path / "c.json")])
-    assert "no annotator column" in capsys.readouterr().err
+    assert "no annotator column" in run_cli.error(["fit", "--trajectories", str(traj), "--preferences",
+                                                   str(only_alice), "--annotator", "alice", "--out",
+                                                   str(tmp_path / "c.json")])
 
 
 def test_report_gets_an_experts_section(two_experts, tmp_path):

@@ -12,7 +12,6 @@ import urllib.request
 import numpy as np
 import pytest
 
-from jetx.cli import main
 from jetx.label.proxy import Route, TokenProxy
 from jetx.label.queue import pair_key
 from jetx.label.session import LAYOUTS, LabelSession, pair_layout, strip_data, strip_series, traj_view
@@ -108,7 +107,7 @@ def test_answers_skip_undo_and_restart_from_python(sample_run, tmp_path):
         assert app.current is None and "budget reached" in app.status_text
 
 
-def test_an_active_query_fills_the_queue_after_each_answer(tmp_path, capsys):
+def test_an_active_query_fills_the_queue_after_each_answer(tmp_path, run_cli):
     run = tmp_path / "active"
     make_sample_run(run, "chase", n_trajectories=8, seed=5)
     answered = []
@@ -123,8 +122,7 @@ def test_an_active_query_fills_the_queue_after_each_answer(tmp_path, capsys):
     with RunStore.open(run) as store:
         prefs = store.preferences("alice")
     assert [pair_key(a, b) for a, b in zip(prefs.a, prefs.b)] == answered
-    assert "unknown query strategy" in run_cli_error(["label", str(run), "--annotator", "a", "--query", "best"],
-                                                     capsys)
+    assert "unknown query strategy" in run_cli.error(["label", str(run), "--annotator", "a", "--query", "best"])
 
 
 def test_drawing_helpers(sample_run):
@@ -145,32 +143,23 @@ def test_drawing_helpers(sample_run):
     assert not off2.any()
 
 
-def run_cli_error(args: list[str], capsys) -> str:
-    with pytest.raises(SystemExit) as exc:
-        main(args)
-    assert exc.value.code == 2
-    err = capsys.readouterr().err.strip()
-    assert err.startswith("error: ") and "\n" not in err and "Traceback" not in err
-    return err
-
-
-def test_bad_input_is_one_line_with_exit_2(sample_run, tmp_path, capsys):
-    assert "no such run" in run_cli_error(["label", str(tmp_path / "nothing"), "--annotator", "alice"], capsys)
+def test_bad_input_is_one_line_with_exit_2(sample_run, tmp_path, run_cli):
+    assert "no such run" in run_cli.error(["label", str(tmp_path / "nothing"), "--annotator", "alice"])
     lonely = tmp_path / "lonely"
     make_sample_run(lonely, "chase", n_trajectories=1, seed=0)
-    assert "at least two" in run_cli_error(["label", str(lonely), "--annotator", "alice"], capsys)
-    assert "not valid" in run_cli_error(["label", str(sample_run), "--annotator", "al ice"], capsys)
-    assert "not valid" in run_cli_error(["label", str(sample_run), "--annotator", "bob;rm"], capsys)
-    assert "reserved" in run_cli_error(["label", str(sample_run), "--annotator", "human"], capsys)
-    assert "given twice" in run_cli_error(["label", str(sample_run), "--annotator", "a", "--annotator", "a"], capsys)
-    assert "--queue" in run_cli_error(["label", str(sample_run), "--annotator", "a", "--queue", "best"], capsys)
-    assert "--budget" in run_cli_error(["label", str(sample_run), "--annotator", "a", "--budget", "0"], capsys)
+    assert "at least two" in run_cli.error(["label", str(lonely), "--annotator", "alice"])
+    assert "not valid" in run_cli.error(["label", str(sample_run), "--annotator", "al ice"])
+    assert "not valid" in run_cli.error(["label", str(sample_run), "--annotator", "bob;rm"])
+    assert "reserved" in run_cli.error(["label", str(sample_run), "--annotator", "human"])
+    assert "given twice" in run_cli.error(["label", str(sample_run), "--annotator", "a", "--annotator", "a"])
+    assert "--queue" in run_cli.error(["label", str(sample_run), "--annotator", "a", "--queue", "best"])
+    assert "--budget" in run_cli.error(["label", str(sample_run), "--annotator", "a", "--budget", "0"])
     with socket.socket() as busy:
         busy.bind(("127.0.0.1", 0))
         busy.listen()
         port = busy.getsockname()[1]
-        assert "already in use" in run_cli_error(
-            ["label", str(sample_run), "--annotator", "alice", "--port", str(port)], capsys)
+        assert "already in use" in run_cli.error(
+            ["label", str(sample_run), "--annotator", "alice", "--port", str(port)])
 
 
 def test_page_states_while_a_human_driven_loop_runs(tmp_path):

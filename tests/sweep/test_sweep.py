@@ -24,7 +24,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jetx.cli import main
 from jetx.sweep import aggregate as agg
 from jetx.sweep.report import curves_figure, sweep_report
 from jetx.sweep.results import RunRecord, read_results, read_run, write_result
@@ -58,16 +57,6 @@ dynamics = "{dyn}/dynamics_{{task}}.pt"
 """
 
 
-def _cli(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
-    try:
-        main(argv)
-        code = 0
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    out = capsys.readouterr()
-    return code, out.out, out.err
-
-
 # -- specs -------------------------------------------------------------------------------------------
 
 
@@ -95,7 +84,7 @@ def test_one_at_a_time_expansion_shares_the_base_point(tmp_path):
 @pytest.mark.parametrize("name, runs", [("table1", 90), ("table1-jetx", 30), ("sensitivity", 480), ("tiny", 8), ("land-mini", 18),
                                        ("query", 60), ("query-mini", 12), ("query-mixed", 20),
                                        ("query-jetx", 30)])
-def test_shipped_specs_expand_to_the_papers_studies(name, runs, capsys):
+def test_shipped_specs_expand_to_the_papers_studies(name, runs, run_cli):
     path = Path(__file__).resolve().parents[2] / "sweeps" / f"{name}.toml"
     spec = load_spec(path)
     plans = spec.plans()
@@ -108,7 +97,7 @@ def test_shipped_specs_expand_to_the_papers_studies(name, runs, capsys):
     if name.startswith("table1"):  # the paper's 90 runs and jetx's column: the same settings
         assert all(p.config().beta == 0 and (p.config().episodes, p.config().prefs) == (200, 1000) for p in plans)
         assert spec.seeds == tuple(range(10)) and spec.eval_rollouts == 100
-    code, out, _ = _cli(["sweep", str(path), "--dry-run"], capsys)
+    code, out, _ = run_cli(["sweep", str(path), "--dry-run"])
     assert code == 0 and out.splitlines()[-1].startswith(f"{runs} runs")
 
 
@@ -137,47 +126,47 @@ def test_grid_mode_is_the_cartesian_product():
     ('[sweep]\nname="x"\ntasks=["chase"]\nmodels=["nn"]\nseeds=1\n[base]\ntorch_threads=4\n', "torch_threads is fixed"),
     ('[sweep]\nname="x"\ntasks=["chase"\n', "not valid TOML"),
 ])
-def test_bad_specs_exit_2_with_one_line(tmp_path, capsys, text, needle):
+def test_bad_specs_exit_2_with_one_line(tmp_path, run_cli, text, needle):
     spec = tmp_path / "bad.toml"
     spec.write_text(text)
-    code, _, err = _cli(["sweep", str(spec), "--out", str(tmp_path / "out")], capsys)
+    code, _, err = run_cli(["sweep", str(spec), "--out", str(tmp_path / "out")])
     assert code == 2
     assert err.startswith(f"error: {spec}") and needle in err and err.count("\n") == 1, err
     assert not (tmp_path / "out").exists()
 
 
-def test_missing_spec_and_bad_workers(tmp_path, capsys):
-    code, _, err = _cli(["sweep", str(tmp_path / "nope.toml"), "--out", str(tmp_path / "o")], capsys)
+def test_missing_spec_and_bad_workers(tmp_path, run_cli):
+    code, _, err = run_cli(["sweep", str(tmp_path / "nope.toml"), "--out", str(tmp_path / "o")])
     assert code == 2 and "no such sweep spec file" in err
     spec = tmp_path / "s.toml"
     spec.write_text('[sweep]\nname="x"\ntasks=["chase"]\nmodels=["nn"]\nseeds=1\n')
-    code, _, err = _cli(["sweep", str(spec), "--out", str(tmp_path / "o"), "--workers", "0"], capsys)
+    code, _, err = run_cli(["sweep", str(spec), "--out", str(tmp_path / "o"), "--workers", "0"])
     assert code == 2 and "'--workers'" in err and "valid: 1..1024" in err
 
 
-def test_output_folder_of_another_sweep_or_foreign_files(tmp_path, capsys):
+def test_output_folder_of_another_sweep_or_foreign_files(tmp_path, run_cli):
     spec = tmp_path / "s.toml"
     spec.write_text('[sweep]\nname="mine"\ntasks=["chase"]\nmodels=["nn"]\nseeds=1\n')
     other = tmp_path / "other"
     other.mkdir()
     (other / MANIFEST).write_text(json.dumps({"format": MANIFEST_FORMAT, "version": MANIFEST_VERSION,
                                               "name": "table1", "spec_file": "sweeps/table1.toml"}))
-    code, _, err = _cli(["sweep", str(spec), "--out", str(other)], capsys)
+    code, _, err = run_cli(["sweep", str(spec), "--out", str(other)])
     assert code == 2 and "holds another sweep ('table1'" in err and err.count("\n") == 1
     foreign = tmp_path / "foreign"
     foreign.mkdir()
     (foreign / "notes.txt").write_text("mine")
-    code, _, err = _cli(["sweep", str(spec), "--out", str(foreign)], capsys)
+    code, _, err = run_cli(["sweep", str(spec), "--out", str(foreign)])
     assert code == 2 and "is not empty and holds no jetx sweep" in err
 
 
-def test_unreachable_ray_address_is_one_line(tmp_path, capsys):
+def test_unreachable_ray_address_is_one_line(tmp_path, run_cli):
     spec = tmp_path / "s.toml"
     spec.write_text('[sweep]\nname="mine"\ntasks=["chase"]\nmodels=["nn"]\nseeds=1\n')
     with socket.socket() as s:  # a port nobody listens on
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    code, _, err = _cli(["sweep", str(spec), "--out", str(tmp_path / "o"), "--ray", f"127.0.0.1:{port}"], capsys)
+    code, _, err = run_cli(["sweep", str(spec), "--out", str(tmp_path / "o"), "--ray", f"127.0.0.1:{port}"])
     assert code == 2 and err.count("\n") == 1
     try:
         import ray  # noqa: F401
@@ -186,7 +175,7 @@ def test_unreachable_ray_address_is_one_line(tmp_path, capsys):
     else:
         assert f"cannot reach a Ray cluster at 127.0.0.1:{port}" in err
     assert not (tmp_path / "o").exists()  # nothing written before the cluster answered
-    code, _, err = _cli(["sweep", str(spec), "--out", str(tmp_path / "o"), "--ray", "http://h:1"], capsys)
+    code, _, err = run_cli(["sweep", str(spec), "--out", str(tmp_path / "o"), "--ray", "http://h:1"])
     assert code == 2
 
 
@@ -426,7 +415,7 @@ def test_results_files_round_trip_and_give_the_report_of_the_run_folders(tmp_pat
     assert Path(a["paths"]["table1_md"]).read_text() == Path(b["paths"]["table1_md"]).read_text()
 
 
-def test_truncated_and_foreign_commit_results_are_named_and_left_out(tmp_path, capsys):
+def test_truncated_and_foreign_commit_results_are_named_and_left_out(tmp_path, run_cli):
     runs = tmp_path / "study"
     for seed, orr in enumerate([0.3, -0.1, 0.2, 0.4]):
         _hand_run(runs, "chase", "nn", seed, orr, tau=0.8)
@@ -448,17 +437,17 @@ def test_truncated_and_foreign_commit_results_are_named_and_left_out(tmp_path, c
     assert [r.name for r in records] == ["chase-nn-s0"] and commit == records[0].commit
     assert [s.split(":")[0] for s in skipped] == ["chase-nn-s1.json", "chase-nn-s3.json", "chase-nn-s2.json"]
     assert "truncated" in skipped[0] and "missing orr" in skipped[1] and "0123456789abcdef" in skipped[2]
-    code, out, err = _cli(["sweep-report", str(results), "--out", str(tmp_path / "r.html")], capsys)
+    code, out, err = run_cli(["sweep-report", str(results), "--out", str(tmp_path / "r.html")])
     assert code == 0 and "| repeats, jetx (paper 10) | 1 |" in out
     assert err.count("left out: chase-nn-s") == 3
     only = read_results(results, commit="0123456789abcdef")[0]
     assert [r.name for r in only] == ["chase-nn-s2"]
 
 
-def test_sweep_report_errors(tmp_path, capsys):
-    code, _, err = _cli(["sweep-report", str(tmp_path / "none")], capsys)
+def test_sweep_report_errors(tmp_path, run_cli):
+    code, _, err = run_cli(["sweep-report", str(tmp_path / "none")])
     assert code == 2 and "no such folder" in err
-    code, _, err = _cli(["sweep-report", str(tmp_path)], capsys)
+    code, _, err = run_cli(["sweep-report", str(tmp_path)])
     assert code == 2 and "no training runs found" in err
 
 
@@ -602,13 +591,13 @@ def test_tiny_sweep_killed_resumed_and_identical_on_another_backend(tiny, monkey
     assert "7 of them known from results files alone" in closing and f"sweep-report {moved / 'results'}" in closing
 
 
-def test_tiny_sweep_with_calibrated_oracle_noise(tiny, capsys):
+def test_tiny_sweep_with_calibrated_oracle_noise(tiny, run_cli):
     root, spec = tiny
     noisy = root / "noisy.toml"
     text = spec.read_text().replace('tasks = ["chase", "follow"]', 'tasks = ["chase"]') \
         .replace('models = ["tree", "nn"]', 'models = ["tree"]').replace("seeds = 2", "seeds = 1")
     noisy.write_text(text.replace('name = "tiny"', 'name = "noisy"') + "\n[vary]\nerror_rate = [0.3]\n")
-    code, out, _ = _cli(["sweep", str(noisy), "--out", str(root / "noisy"), "--quiet"], capsys)
+    code, out, _ = run_cli(["sweep", str(noisy), "--out", str(root / "noisy"), "--quiet"])
     assert code == 0, out
     with RunStore.open(root / "noisy" / "runs" / "chase-tree-s0-error_rate0.3") as store:
         beta, meta = store.config["train"]["beta"], store.get_meta("sweep")

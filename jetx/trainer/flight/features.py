@@ -302,6 +302,7 @@ def _features_one(a: list, b: list) -> list:
     out[col["delta_thrust"]] = abs(t_b - t_a)
     return out
 
+
 def features(state: Array, next_state: Array) -> Array:
     """The 30 features (FEATURE_NAMES order) of the transitions ``state -> next_state``.
 
@@ -334,8 +335,12 @@ def features(state: Array, next_state: Array) -> Array:
         raise JetxError(f"state shapes {tuple(s0.shape)} and {tuple(s1.shape)} do not broadcast") from exc
     if is_torch(s0):
         return _features_torch(stack([s0, s1], 0))[0]
-    xp = namespace(s0)
+    return _features_array(s0, s1)
 
+
+def _features_array(s0: Array, s1: Array) -> Array:
+    """`features` of broadcast numpy states [..., 37] (any float dtype), all transitions at once."""
+    xp = namespace(s0)
     # Component-first layout [37, 2 (time: state, next_state), ...]: every operation below serves both
     # time steps (and both jets where it can) at once, on contiguous blocks.
     C = components_first(stack([s0, s1], 0))

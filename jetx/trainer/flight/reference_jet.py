@@ -7,7 +7,7 @@ forward and up axes (the RJ half of the state, jetx.trainer.flight.state), SI un
 
 Changing any UPPER_CASE constant here (or in jetx.trainer.flight.tasks and .sim) changes the simulated
 tasks, so the shipped dynamics ensembles become stale: their fingerprint hashes these constants
-(`jetx.trainer.pets.dynamics.sim_fingerprint`) and `load_dynamics` then asks for `jetx pretrain`.
+(`jetx.trainer.pets.fingerprint.sim_fingerprint`) and `load_dynamics` then asks for `jetx pretrain`.
 """
 
 from __future__ import annotations

@@ -27,41 +27,35 @@ STATE_DIM = 37
 ACTION_DIM = 4
 ACTION_NAMES = ("pitch", "roll", "yaw", "thrust")
 
-EJ_POS = slice(0, 3)
-EJ_VEL = slice(3, 6)
-EJ_ACC = slice(6, 9)
-EJ_ANGVEL = slice(9, 12)
-EJ_FWD = slice(12, 15)
-EJ_UP = slice(15, 18)
+_PARTS = ("pos", "vel", "acc", "angvel", "fwd", "up")  # each jet's block: 6 vectors of 3, in this order
+EJ_START, RJ_START = 0, 19
+
+
+def _jet_slices(start: int) -> tuple[slice, ...]:
+    """The slices of the 6 vectors of the jet whose block begins at `start` (`_PARTS` order)."""
+    return tuple(slice(start + 3 * k, start + 3 * k + 3) for k in range(len(_PARTS)))
+
+
+EJ_POS, EJ_VEL, EJ_ACC, EJ_ANGVEL, EJ_FWD, EJ_UP = _jet_slices(EJ_START)
 EJ_THRUST = 18
-RJ_POS = slice(19, 22)
-RJ_VEL = slice(22, 25)
-RJ_ACC = slice(25, 28)
-RJ_ANGVEL = slice(28, 31)
-RJ_FWD = slice(31, 34)
-RJ_UP = slice(34, 37)
+RJ_POS, RJ_VEL, RJ_ACC, RJ_ANGVEL, RJ_FWD, RJ_UP = _jet_slices(RJ_START)
+
+
+def _groups(jet: str, start: int) -> dict[str, list[int]]:
+    pos, vel, acc, angvel, fwd, up = (list(range(s.start, s.stop)) for s in _jet_slices(start))
+    return {f"{jet}_position": pos, f"{jet}_velocity": vel, f"{jet}_acceleration": acc,
+            f"{jet}_angular_velocity": angvel, f"{jet}_attitude": fwd + up}
+
 
 # Named groups, used for per-group error reports of the dynamics model.
-STATE_GROUPS: dict[str, list[int]] = {
-    "ej_position": list(range(0, 3)),
-    "ej_velocity": list(range(3, 6)),
-    "ej_acceleration": list(range(6, 9)),
-    "ej_angular_velocity": list(range(9, 12)),
-    "ej_attitude": list(range(12, 18)),
-    "ej_thrust": [18],
-    "rj_position": list(range(19, 22)),
-    "rj_velocity": list(range(22, 25)),
-    "rj_acceleration": list(range(25, 28)),
-    "rj_angular_velocity": list(range(28, 31)),
-    "rj_attitude": list(range(31, 37)),
-}
+STATE_GROUPS: dict[str, list[int]] = {**_groups("ej", EJ_START), "ej_thrust": [EJ_THRUST], **_groups("rj", RJ_START)}
 
 
 def state_names() -> list[str]:
     """Column names of the 37 state values, e.g. for CSV output ('ej_pos_x', ..., 'rj_up_z')."""
     names: list[str] = []
     for prefix in ("ej", "rj"):
-        for part in ("pos", "vel", "acc", "angvel", "fwd", "up"):
+        for part in _PARTS:
             axes = ("p", "q", "r") if part == "angvel" else ("x", "y", "z")
             names += [f"{prefix}_{part}_{a}" for a in axes]
         if prefix == "ej":

@@ -98,7 +98,7 @@ FAILURE_REASONS: frozenset[str] = frozenset(
 
 # Changing any UPPER_CASE constant below (or in .reference_jet and .sim) changes the simulated tasks and so
 # makes the shipped dynamics ensembles stale: their fingerprint hashes these constants
-# (jetx.trainer.pets.dynamics.sim_fingerprint) and load_dynamics then asks for `jetx pretrain`.
+# (jetx.trainer.pets.fingerprint.sim_fingerprint) and load_dynamics then asks for `jetx pretrain`.
 _DEG = math.pi / 180.0
 
 # --- Follow ---------------------------------------------------------------------------------------

@@ -253,18 +253,9 @@ def test_policies():
 # --- CLI ------------------------------------------------------------------------------------------
 
 
-def run_cli(capsys, *args):
-    from jetx.cli import main
-
-    with pytest.raises(SystemExit) as exc:
-        main(list(args))
-    out = capsys.readouterr()
-    return exc.value.code, out.out, out.err
-
-
-def test_cli_fly_prints_a_table_and_writes_the_csv(tmp_path, capsys):
+def test_cli_fly_prints_a_table_and_writes_the_csv(tmp_path, run_cli):
     path = tmp_path / "chase.csv"
-    code, out, err = run_cli(capsys, "fly", "--task", "chase", "--policy", "random", "--seed", "3", "--csv", str(path))
+    code, out, err = run_cli(["fly", "--task", "chase", "--policy", "random", "--seed", "3", "--csv", str(path)])
     assert code in (0, None), err
     assert "return" in out and "end: " in out and "reward" in out
     rows = list(csv.reader(open(path)))
@@ -290,15 +281,12 @@ def test_cli_fly_prints_a_table_and_writes_the_csv(tmp_path, capsys):
         (("fly", "--csv", "/nonexistent-dir/x.csv"), "cannot write CSV"),
     ],
 )
-def test_cli_fly_errors_are_one_line_with_exit_code_2(capsys, args, words):
-    code, out, err = run_cli(capsys, *args)
-    assert code == 2
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: ") and words in lines[0]
+def test_cli_fly_errors_are_one_line_with_exit_code_2(run_cli, args, words):
+    assert words in run_cli.error(list(args))
 
 
-def test_cli_demo_summarises_each_task(capsys):
-    code, out, _ = run_cli(capsys, "demo")
+def test_cli_demo_summarises_each_task(run_cli):
+    code, out, _ = run_cli(["demo"])
     assert code in (0, None)
     lines = out.strip().splitlines()
     assert [ln.split()[0] for ln in lines] == list(TASKS)

@@ -20,7 +20,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jetx.cli import main
 from jetx.errors import JetxError
 from jetx.trainer.loop.config import TrainConfig
 from jetx.trainer.loop.online import _prefs_after, episode_streams, n_new_prefs, prefs_target, resume, train
@@ -219,31 +218,22 @@ def test_sigkill_at_random_points_loses_nothing_and_ends_like_an_uninterrupted_r
 # -- eval and runs ----------------------------------------------------------------------------------------
 
 
-def cli_ok(argv) -> None:
-    """Run the CLI in-process; success may return or exit 0."""
-    try:
-        main(argv)
-    except SystemExit as exc:
-        assert exc.code in (0, None)
-
-
-def test_eval_json_reuses_reference_rollouts_and_matches_a_fresh_flight(finished_run, capsys):
-    cli_ok(["eval", str(finished_run), "--rollouts", "2", "--json"])
-    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+def test_eval_json_reuses_reference_rollouts_and_matches_a_fresh_flight(finished_run, run_cli):
+    out = json.loads(run_cli.ok(["eval", str(finished_run), "--rollouts", "2", "--json"]).out.strip().splitlines()[-1])
     for key in ("orr", "median_return_model", "median_return_oracle", "median_return_random", "rollouts"):
         assert key in out
     assert out["rollouts"] == 2
     mo, mm, mr = out["median_return_oracle"], out["median_return_model"], out["median_return_random"]
     assert out["orr"] == pytest.approx((mo - mm) / (mo - mr))
     assert out["oracle_random_source"] == {"oracle": "reference data", "random": "reference data"}
-    cli_ok(["eval", str(finished_run), "--rollouts", "2", "--json", "--fresh"])
-    fresh = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    fresh = json.loads(run_cli.ok(["eval", str(finished_run), "--rollouts", "2", "--json", "--fresh"]).out
+                       .strip().splitlines()[-1])
     assert fresh["oracle_random_source"] == {"oracle": "flown", "random": "flown"}
     assert fresh["median_return_oracle"] == mo and fresh["median_return_random"] == mr  # deterministic
     assert fresh["median_return_model"] == mm
 
 
-def test_runs_lists_states(finished_run, tmp_path, capsys):
+def test_runs_lists_states(finished_run, tmp_path, run_cli):
     root = tmp_path / "runs"
     root.mkdir()
     os.symlink(finished_run, root / "done")
@@ -255,28 +245,18 @@ def test_runs_lists_states(finished_run, tmp_path, capsys):
     assert rows["done"].status == "finished" and rows["done"].episodes_done == 5 and rows["done"].prefs_done == 8
     assert rows["killed"].status == "interrupted"
     assert rows["broken"].status == "error"
-    cli_ok(["runs", str(root)])
-    text = capsys.readouterr().out
+    text = run_cli.ok(["runs", str(root)]).out
     assert "finished" in text and "interrupted" in text and "error:" in text
 
 
 # -- bad input: one line, exit 2 -----------------------------------------------------------------------------
 
 
-def run_cli_error(argv, capsys) -> str:
-    with pytest.raises(SystemExit) as exc:
-        main(argv)
-    assert exc.value.code == 2
-    err = capsys.readouterr().err.strip()
-    assert err.startswith("error: ") and len(err.splitlines()) == 1, err
-    return err
-
-
-def test_cli_errors_are_one_line_with_exit_2(tmp_path, capsys):
+def test_cli_errors_are_one_line_with_exit_2(tmp_path, run_cli):
     corrupt = tmp_path / "corrupt"
     corrupt.mkdir()
     (corrupt / "run.sqlite").write_bytes(os.urandom(4096))
-    assert "not a jetx run store" in run_cli_error(["train", "--resume", str(corrupt)], capsys)
+    assert "not a jetx run store" in run_cli.error(["train", "--resume", str(corrupt)])
 
     foreign = tmp_path / "foreign"
     foreign.mkdir()
@@ -285,8 +265,8 @@ def test_cli_errors_are_one_line_with_exit_2(tmp_path, capsys):
     con.execute("INSERT INTO meta VALUES ('schema', 'someone.else')")
     con.commit()
     con.close()
-    assert "something else" in run_cli_error(["train", "--resume", str(foreign)], capsys)
-    assert "something else" in run_cli_error(["eval", str(foreign)], capsys)
+    assert "something else" in run_cli.error(["train", "--resume", str(foreign)])
+    assert "something else" in run_cli.error(["eval", str(foreign)])
 
     newer = tmp_path / "newer"
     RunStore.create(newer, {"train": cheap().to_dict()}).close()
@@ -294,34 +274,34 @@ def test_cli_errors_are_one_line_with_exit_2(tmp_path, capsys):
     con.execute("UPDATE meta SET value = '99' WHERE key = 'schema_version'")
     con.commit()
     con.close()
-    assert "newer" in run_cli_error(["train", "--resume", str(newer)], capsys)
+    assert "newer" in run_cli.error(["train", "--resume", str(newer)])
 
     ok = tmp_path / "ok"
     RunStore.create(ok, {"train": cheap().to_dict()}).close()
     changed = tmp_path / "changed"
     with RunStore.create(changed, {"train": cheap().to_dict()}) as store:
         store.set_meta("dynamics_sha256", "0" * 64)  # as if the weights file was replaced since
-    assert "dynamics weights changed" in run_cli_error(["train", "--resume", str(changed)], capsys)
-    assert "contradicts" in run_cli_error(["train", "--resume", str(ok), "--seed", "4"], capsys)
-    assert "contradicts" in run_cli_error(["train", "--resume", str(ok), "--model", "nn"], capsys)
-    assert "already exists" in run_cli_error(["train", "--run", str(ok), "--seed", "3"], capsys)
-    assert "no reward model yet" in run_cli_error(["eval", str(ok)], capsys)
-    assert "no such run" in run_cli_error(["train", "--resume", str(tmp_path / "nothing")], capsys)
+    assert "dynamics weights changed" in run_cli.error(["train", "--resume", str(changed)])
+    assert "contradicts" in run_cli.error(["train", "--resume", str(ok), "--seed", "4"])
+    assert "contradicts" in run_cli.error(["train", "--resume", str(ok), "--model", "nn"])
+    assert "already exists" in run_cli.error(["train", "--run", str(ok), "--seed", "3"])
+    assert "no reward model yet" in run_cli.error(["eval", str(ok)])
+    assert "no such run" in run_cli.error(["train", "--resume", str(tmp_path / "nothing")])
 
-    assert "unknown task" in run_cli_error(["train", "--task", "mars", "--run", str(tmp_path / "x")], capsys)
-    assert "distinct pairs" in run_cli_error(["train", "--episodes", "3", "--prefs", "9"], capsys)
-    assert "--episodes" in run_cli_error(["train", "--episodes", "0"], capsys)
+    assert "unknown task" in run_cli.error(["train", "--task", "mars", "--run", str(tmp_path / "x")])
+    assert "distinct pairs" in run_cli.error(["train", "--episodes", "3", "--prefs", "9"])
+    assert "--episodes" in run_cli.error(["train", "--episodes", "0"])
     bad = tmp_path / "bad.json"
     bad.write_text('{"planner_iterations": 2, "warp_drive": true}')
-    assert "unknown settings" in run_cli_error(["train", "--config", str(bad)], capsys)
+    assert "unknown settings" in run_cli.error(["train", "--config", str(bad)])
     bad.write_text("{not json")
-    assert "not JSON" in run_cli_error(["train", "--config", str(bad)], capsys)
-    assert "no such folder" in run_cli_error(["runs", str(tmp_path / "nowhere")], capsys)
+    assert "not JSON" in run_cli.error(["train", "--config", str(bad)])
+    assert "no such folder" in run_cli.error(["runs", str(tmp_path / "nowhere")])
     assert not (tmp_path / "x").exists()  # a refused run leaves nothing behind
 
 
-def test_resuming_a_finished_run_changes_nothing(finished_run, capsys):
+def test_resuming_a_finished_run_changes_nothing(finished_run, run_cli):
     before = content_digest(finished_run)
-    cli_ok(["train", "--resume", str(finished_run), "--quiet"])
+    result = run_cli.ok(["train", "--resume", str(finished_run), "--quiet"])
     assert content_digest(finished_run) == before
-    assert capsys.readouterr().out == ""  # --quiet
+    assert result.out == ""  # --quiet

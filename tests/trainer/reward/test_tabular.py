@@ -10,23 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jetx.cli import main
 from jetx.trainer.reward.tree import RewardTree
 
 ROOT = Path(__file__).resolve().parents[3]
 EXAMPLE_T = ROOT / "examples" / "tiny_trajectories.csv"
 EXAMPLE_P = ROOT / "examples" / "tiny_preferences.csv"
-
-
-def run(argv: list[str], capsys) -> tuple[int, str, str]:
-    """Run the CLI in-process: (exit code, stdout, stderr)."""
-    try:
-        main(argv)
-        code = 0
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 def test_shipped_example_is_what_its_script_writes(tmp_path) -> None:
@@ -41,10 +29,10 @@ def test_shipped_example_is_what_its_script_writes(tmp_path) -> None:
     assert (tmp_path / "tiny_preferences.csv").read_text() == EXAMPLE_P.read_text()
 
 
-def test_fit_and_score_end_to_end(tmp_path, capsys) -> None:
+def test_fit_and_score_end_to_end(tmp_path, run_cli) -> None:
     out = tmp_path / "tree.json"
-    code, stdout, err = run(["fit", "--trajectories", str(EXAMPLE_T), "--preferences", str(EXAMPLE_P),
-                             "--out", str(out), "--sign", "negative"], capsys)
+    code, stdout, err = run_cli(["fit", "--trajectories", str(EXAMPLE_T), "--preferences", str(EXAMPLE_P),
+                                 "--out", str(out), "--sign", "negative"])
     assert code == 0, err
     tree = RewardTree.load(str(out))
     assert f"{tree.n_leaves} leaves" in stdout and "0-1 loss" in stdout and "time" in stdout
@@ -54,7 +42,7 @@ def test_fit_and_score_end_to_end(tmp_path, capsys) -> None:
     assert tree.fit_info["loss_01"] <= 0.1
 
     # per-trajectory returns on stdout equal the tree's own returns
-    code, stdout, err = run(["score", "--tree", str(out), "--trajectories", str(EXAMPLE_T)], capsys)
+    code, stdout, err = run_cli(["score", "--tree", str(out), "--trajectories", str(EXAMPLE_T)])
     assert code == 0, err
     rows = list(csv.DictReader(io.StringIO(stdout)))
     assert list(rows[0]) == ["traj", "return"]
@@ -66,8 +54,8 @@ def test_fit_and_score_end_to_end(tmp_path, capsys) -> None:
 
     # per-step rows to a file
     steps = tmp_path / "steps.csv"
-    code, _, err = run(["score", "--tree", str(out), "--trajectories", str(EXAMPLE_T), "--out", str(steps),
-                        "--per-step"], capsys)
+    code, _, err = run_cli(["score", "--tree", str(out), "--trajectories", str(EXAMPLE_T), "--out", str(steps),
+                            "--per-step"])
     assert code == 0, err
     rows = list(csv.DictReader(steps.open()))
     assert list(rows[0]) == ["traj", "t", "leaf", "reward"] and len(rows) == len(X)
@@ -81,8 +69,8 @@ def test_fit_and_score_end_to_end(tmp_path, capsys) -> None:
     pq.write_table(pacsv.read_csv(EXAMPLE_T), tp)
     pq.write_table(pacsv.read_csv(EXAMPLE_P), pp)
     out2 = tmp_path / "tree2.json"
-    code, _, err = run(["fit", "--trajectories", str(tp), "--preferences", str(pp), "--out", str(out2),
-                        "--sign", "negative", "--features", "alt,dist,speed"], capsys)
+    code, _, err = run_cli(["fit", "--trajectories", str(tp), "--preferences", str(pp), "--out", str(out2),
+                            "--sign", "negative", "--features", "alt,dist,speed"])
     assert code == 0, err
     a = json.loads(out.read_text())
     b = json.loads(out2.read_text())
@@ -115,18 +103,18 @@ GOOD_P = "a,b,p\n1,2,0.0\n2,3,1.0\n1,3,1.0\n"
     (GOOD_T + "4,0\n", GOOD_P, "t.csv: not a valid CSV file (line 8: 2 fields where the header has 4)"),
     ("traj,alt\n1,2\n", GOOD_P, "t.csv: no 't' column"),
 ])
-def test_bad_input_is_one_line_with_exit_code_2(tmp_path, capsys, traj_text, pref_text, expect) -> None:
+def test_bad_input_is_one_line_with_exit_code_2(tmp_path, run_cli, traj_text, pref_text, expect) -> None:
     t = _write(tmp_path / "t.csv", traj_text)
     p = _write(tmp_path / "p.csv", pref_text)
-    code, out, err = run(["fit", "--trajectories", str(t), "--preferences", str(p),
-                          "--out", str(tmp_path / "x.json")], capsys)
+    code, out, err = run_cli(["fit", "--trajectories", str(t), "--preferences", str(p),
+                              "--out", str(tmp_path / "x.json")])
     assert code == 2
     assert err.startswith("error: ") and err.count("\n") == 1, err
     assert expect in err, err
     assert "Traceback" not in err and not (tmp_path / "x.json").exists()
 
 
-def test_files_that_are_not_csv_or_parquet(tmp_path, capsys) -> None:
+def test_files_that_are_not_csv_or_parquet(tmp_path, run_cli) -> None:
     p = _write(tmp_path / "p.csv", GOOD_P)
     cases = [
         (_write(tmp_path / "t.json", "{}"), "not a CSV (.csv) or Parquet (.parquet) file"),
@@ -137,25 +125,25 @@ def test_files_that_are_not_csv_or_parquet(tmp_path, capsys) -> None:
     (tmp_path / "fake.parquet").write_text(GOOD_T)
     (tmp_path / "bin.csv").write_bytes(b"\x7fELF\x00\x01\x02" * 50)
     for path, expect in cases:
-        code, _, err = run(["fit", "--trajectories", str(path), "--preferences", str(p),
-                            "--out", str(tmp_path / "x.json")], capsys)
+        code, _, err = run_cli(["fit", "--trajectories", str(path), "--preferences", str(p),
+                                "--out", str(tmp_path / "x.json")])
         assert code == 2 and expect in err and err.count("\n") == 1, err
 
 
-def test_score_errors(tmp_path, capsys) -> None:
+def test_score_errors(tmp_path, run_cli) -> None:
     t = _write(tmp_path / "t.csv", GOOD_T)
-    code, _, err = run(["score", "--tree", str(tmp_path / "none.json"), "--trajectories", str(t)], capsys)
+    code, _, err = run_cli(["score", "--tree", str(tmp_path / "none.json"), "--trajectories", str(t)])
     assert code == 2 and "cannot read reward tree" in err
     bad = _write(tmp_path / "bad.json", '{"schema": "other"}')
-    code, _, err = run(["score", "--tree", str(bad), "--trajectories", str(t)], capsys)
+    code, _, err = run_cli(["score", "--tree", str(bad), "--trajectories", str(t)])
     assert code == 2 and "not a jetx reward tree" in err
     tree = RewardTree.single_leaf(["alt", "speed"], -1.0)
     tree.save(str(tmp_path / "tree.json"))
-    code, _, err = run(["score", "--tree", str(tmp_path / "tree.json"), "--trajectories", str(t)], capsys)
+    code, _, err = run_cli(["score", "--tree", str(tmp_path / "tree.json"), "--trajectories", str(t)])
     assert code == 2 and "no column(s) 'speed'" in err
 
 
-def test_bad_options(tmp_path, capsys) -> None:
+def test_bad_options(tmp_path, run_cli) -> None:
     t = _write(tmp_path / "t.csv", GOOD_T)
     p = _write(tmp_path / "p.csv", GOOD_P)
     base = ["fit", "--trajectories", str(t), "--preferences", str(p), "--out", str(tmp_path / "x.json")]
@@ -170,37 +158,37 @@ def test_bad_options(tmp_path, capsys) -> None:
                                                    "preferences (3), got 4"),
                          (base + ["--split", "var"], "--split and --alpha belong to --recipe paper"),
                          (paper + ["--folds", "2"], "--folds belongs to --recipe jetx")):
-        code, _, err = run(argv, capsys)
+        code, _, err = run_cli(argv)
         assert code == 2 and expect in err and err.count("\n") == 1, err
 
 
-def test_tiny_graph_falls_back_and_says_so(tmp_path, capsys) -> None:
+def test_tiny_graph_falls_back_and_says_so(tmp_path, run_cli) -> None:
     """Three preferences: too few to cross-validate (jetx) or to hold some out (paper, --sign auto)."""
     t = _write(tmp_path / "t.csv", GOOD_T)
     p = _write(tmp_path / "p.csv", GOOD_P)
     base = ["fit", "--trajectories", str(t), "--preferences", str(p), "--out", str(tmp_path / "x.json")]
-    code, out, err = run(base, capsys)
+    code, out, err = run_cli(base)
     assert code == 0, err
     assert "too few strict preferences (3) to cross-validate" in err and "BIC test" in out
-    code, out, err = run(base + ["--recipe", "paper"], capsys)
+    code, out, err = run_cli(base + ["--recipe", "paper"])
     assert code == 0, err
     assert "too few preferences to hold some out" in out and "chosen on the training 0-1 loss" in out
 
 
-def test_both_recipes_write_trees_that_render(tmp_path, capsys) -> None:
+def test_both_recipes_write_trees_that_render(tmp_path, run_cli) -> None:
     """Each recipe's tree round-trips through its JSON file and renders in `jetx tree` and `jetx explain`."""
     for recipe in ("paper", "jetx"):
         out = tmp_path / f"{recipe}.json"
-        code, stdout, err = run(["fit", "--trajectories", str(EXAMPLE_T), "--preferences", str(EXAMPLE_P),
-                                 "--out", str(out), "--recipe", recipe], capsys)
+        code, stdout, err = run_cli(["fit", "--trajectories", str(EXAMPLE_T), "--preferences", str(EXAMPLE_P),
+                                     "--out", str(out), "--recipe", recipe])
         assert code == 0, err
         assert f"{recipe} recipe" in stdout
         tree = RewardTree.load(str(out))
         assert RewardTree.from_json(tree.to_json()) == tree
-        code, dot, err = run(["tree", str(out), "--out", str(tmp_path / f"{recipe}.dot")], capsys)
+        code, dot, err = run_cli(["tree", str(out), "--out", str(tmp_path / f"{recipe}.dot")])
         assert code == 0, err
         text = (tmp_path / f"{recipe}.dot").read_text()
         assert all(f"leaf {leaf}" in text for leaf in tree.leaves())
-        code, story, err = run(["explain", str(out), "--leaf", "1"], capsys)
+        code, story, err = run_cli(["explain", str(out), "--leaf", "1"])
         assert code == 0, err
         assert "leaf 1 of" in story

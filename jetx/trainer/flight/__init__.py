@@ -2,7 +2,8 @@
 features and the oracles.
 
 * `state`: the 37-float state layout (ENU frame, SI units), `units`: the oracle length unit (15 m);
-* `sim`: `EgoJet`, four normalised demands -> one 1 s decision step of JSBSim;
+* `sim`: `EgoJet`, four normalised demands -> one 1 s decision step of JSBSim; `fdm`: loading the F-16,
+  JSBSim's messages sent to `logging`; `recondition`: re-using a used FDM exactly;
 * `reference_jet`: where the reference jet is, every 0.1 s, for each task;
 * `task_names`, `tasks`: Follow / Chase / Land initial conditions, termination, `fly_episode`;
 * `policies`: the `Policy` interface and the random policy; `trajectory`: one flown episode;

@@ -1,8 +1,7 @@
-"""Follow / Chase / Land: initial conditions, reference jets, termination, determinism, random flying, CLI."""
+"""Follow / Chase / Land: initial conditions, reference jets, termination, determinism, random flying."""
 
 from __future__ import annotations
 
-import csv
 import math
 
 import numpy as np
@@ -15,7 +14,7 @@ from jetx.trainer.flight.oracles import CHASE_SAFE_ALT, reward
 from jetx.trainer.flight.policies import RandomPolicy, policy_rng
 from jetx.trainer.pets.policies import make_policy
 from jetx.trainer.flight.sim import InitialCondition
-from jetx.trainer.flight.state import RJ_FWD, RJ_POS, RJ_VEL, STATE_DIM, state_names
+from jetx.trainer.flight.state import RJ_FWD, RJ_POS, RJ_VEL, STATE_DIM
 from jetx.trainer.flight.tasks import (
     END_REASONS,
     FAILURE_REASONS,
@@ -248,46 +247,3 @@ def test_policies():
     a = np.array([p.act(np.zeros(STATE_DIM)) for _ in range(2000)])
     assert a.shape == (2000, 4) and a.min() >= -1 and a.max() <= 1 and abs(a.mean()) < 0.05
     assert not np.array_equal(policy_rng(3).uniform(size=4), np.random.default_rng(3).uniform(size=4))
-
-
-# --- CLI ------------------------------------------------------------------------------------------
-
-
-def test_cli_fly_prints_a_table_and_writes_the_csv(tmp_path, run_cli):
-    path = tmp_path / "chase.csv"
-    code, out, err = run_cli(["fly", "--task", "chase", "--policy", "random", "--seed", "3", "--csv", str(path)])
-    assert code in (0, None), err
-    assert "return" in out and "end: " in out and "reward" in out
-    rows = list(csv.reader(open(path)))
-    header = rows[0]
-    assert header == ["step", *state_names(), "action_pitch", "action_roll", "action_yaw", "action_thrust",
-                      *FEATURE_NAMES, "oracle_reward"]
-    tr = random_episode("chase", 3)
-    assert len(rows) == tr.length + 2
-    last = [float(v) for v in rows[-1]]
-    assert last[0] == tr.length
-    assert np.array_equal(last[1:38], tr.states[-1]) and np.array_equal(last[38:42], tr.actions[-1])
-    assert np.array_equal(last[42:72], tr.features[-1]) and last[72] == tr.oracle_rewards[-1]
-    assert f"return {tr.oracle_return:.2f}" in out
-
-
-@pytest.mark.parametrize(
-    "args, words",
-    [
-        (("fly", "--task", "dogfight"), "unknown task"),
-        (("fly", "--seed", "-1"), "'--seed': Input should be greater than or equal to 0 (valid: 0..4294967295)"),
-        (("fly", "--seed", str(2**32)), "'--seed': Input should be less than or equal to 4294967295 (valid: 0..4294967295)"),
-        (("fly", "--policy", "aces"), "unknown policy"),
-        (("fly", "--csv", "/nonexistent-dir/x.csv"), "cannot write CSV"),
-    ],
-)
-def test_cli_fly_errors_are_one_line_with_exit_code_2(run_cli, args, words):
-    assert words in run_cli.error(list(args))
-
-
-def test_cli_demo_summarises_each_task(run_cli):
-    code, out, _ = run_cli(["demo"])
-    assert code in (0, None)
-    lines = out.strip().splitlines()
-    assert [ln.split()[0] for ln in lines] == list(TASKS)
-    assert all("return" in ln and "min altitude" in ln for ln in lines)

@@ -92,11 +92,11 @@ def _functions(tree: ast.AST) -> list[ast.FunctionDef | ast.AsyncFunctionDef]:
 
 
 def _numba_compiled(fn: ast.FunctionDef | ast.AsyncFunctionDef) -> bool:
-    """Decorated with numba's ``njit`` / ``jit`` (bare, called, or as ``numba.njit``)."""
+    """Decorated with numba's ``njit`` / ``jit`` or jetx's ``cached_njit`` (bare, called, or as ``numba.njit``)."""
     for dec in fn.decorator_list:
         target = dec.func if isinstance(dec, ast.Call) else dec
         name = target.attr if isinstance(target, ast.Attribute) else getattr(target, "id", "")
-        if name in ("njit", "jit"):
+        if name in ("njit", "jit", "cached_njit"):
             return True
     return False
 

@@ -4,7 +4,7 @@ The kernels are ``@njit(cache=True)``: the first process that calls one compiles
 30 s for a first `jetx fit`) and writes the machine code next to the module (``__pycache__``, or
 ``NUMBA_CACHE_DIR``); later processes load it. `compile_kernels` makes that first call at install time
 (``scripts/install.sh`` runs ``scripts/warm_numba.py``) by running each kernel's real entry point
-once on a small problem: a reward-tree fit of every tree model (`jetx.trainer.reward.presets.TREE_MODELS`)
+once on a small problem: a reward-tree fit of every tree recipe (`jetx.trainer.reward.recipes.RECIPES`)
 on a synthetic problem, a Chase reference-jet track and the planner's fused rollout step. The argument
 types are those of real runs, so the cached signatures are the ones later processes look up.
 
@@ -32,15 +32,14 @@ KERNEL_MODULES: tuple[str, ...] = (
 
 def _fit_every_tree_model() -> None:
     from jetx.trainer.reward.fit import TreeFitWarning, fit_reward_tree
-    from jetx.trainer.reward.presets import TREE_MODELS, tree_fit_kwargs
+    from jetx.trainer.reward.recipes import RECIPES, recipe_for
     from jetx.trainer.reward.synth import synthetic_problem
 
     pr = synthetic_problem(n_traj=30, n_prefs=120, seed=0, walk=True)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", TreeFitWarning)
-        for model in TREE_MODELS:
-            fit_reward_tree(pr.X, pr.traj, pr.a, pr.b, pr.p, feature_names=pr.feature_names,
-                            **tree_fit_kwargs(model, max_leaves=8))
+        for name in RECIPES:
+            fit_reward_tree(pr.X, pr.traj, pr, recipe_for(name, max_leaves=8), feature_names=pr.feature_names)
 
 
 def _reference_jet_track() -> None:

@@ -206,8 +206,7 @@ def test_cli_json_ranges_are_the_exact_ones_for_a_fitted_jetx_tree(tmp_path, cap
     from jetx.trainer.reward.synth import synthetic_problem
 
     prob = synthetic_problem(n_traj=40, n_prefs=200, n_feat=4, seed=3)
-    tree = fit_reward_tree(prob.X, prob.traj, prob.a, prob.b, prob.p, feature_names=prob.feature_names,
-                           recipe="jetx")
+    tree = fit_reward_tree(prob.X, prob.traj, prob, "tree-jetx", feature_names=prob.feature_names)
     assert tree.has_linear_leaves
     path = tmp_path / "tree.json"
     tree.save(str(path))

@@ -17,7 +17,8 @@ ROOT = Path(__file__).resolve().parents[3]
 def test_every_numba_module_is_warmed_up():
     using = set()
     for path in (ROOT / "jetx").rglob("*.py"):
-        if re.search(r"@njit|njit\(", path.read_text()) and path.name != "warmup.py":
+        # a module with a kernel decorated by numba's njit or jetx's cached_njit
+        if re.search(r"^\s*@(numba\.)?(cached_)?njit\b", path.read_text(), re.M):
             using.add(".".join(path.relative_to(ROOT).with_suffix("").parts))
     assert using == set(KERNEL_MODULES)
 
@@ -40,7 +41,7 @@ def test_a_second_process_loads_every_kernel_from_the_cache():
         "from jetx.trainer.warmup import WARMUPS, cache_report\n"
         "warnings.simplefilter('ignore')\n"
         "pr = synthetic_problem(n_traj=40, n_prefs=200, seed=3, walk=True)\n"
-        "fit_reward_tree(pr.X, pr.traj, pr.a, pr.b, pr.p, split='0-1', feature_names=pr.feature_names)\n"
+        "fit_reward_tree(pr.X, pr.traj, pr, 'tree', feature_names=pr.feature_names)\n"
         "WARMUPS['reference-jet track'](); WARMUPS['planner rollout']()\n"
         "print(json.dumps(cache_report()))\n"
     )

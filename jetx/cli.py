@@ -484,6 +484,56 @@ def experts_cmd(
     experts_command(run, annotator, as_json=as_json, save_trees=save_trees)
 
 
+# --- recorded sorties ------------------------------------------------------------------------------
+
+from jetx.limits import MAX_SORTIE_STEPS  # noqa: E402 - kept with the commands that use it
+
+@app.command("import")
+def import_cmd(
+    sources: list[Path] = typer.Argument(..., help="Recordings: ACMI text (.txt.acmi, .acmi), Tacview's zipped "
+                                         ".zip.acmi, or CSV / Parquet state logs (docs/import.md)."),
+    task: str = typer.Option(..., "--task", help="follow, chase or land."),
+    ego: str = typer.Option(..., "--ego", help="The graded jet: object id, Name, Pilot or CallSign."),
+    reference: str = typer.Option(..., "--reference", help="The reference jet (id, Name, Pilot or CallSign); "
+                                  "for land runway:LAT,LON,ALT_M,HEADING_DEG."),
+    out: Path = typer.Option(..., "--out", help="Features table to write (.csv or .parquet); the states go "
+                             "beside it as NAME.states.csv / .parquet."),
+    window: float = typer.Option(0.5, "--window", help="Half-width (s) of the local fits that estimate "
+                                 "velocity and acceleration; wider smooths noisy recordings more."),
+    max_steps: Optional[int] = typer.Option(None, "--max-steps", min=1, max=MAX_SORTIE_STEPS,
+                                            help="Cut longer spans into episodes of this many 1 s steps."),
+) -> None:
+    """Import recorded sorties (Tacview ACMI, state logs) as trajectories for jetx fit, score, explain, query."""
+    from jetx.commands.sorties import import_command
+
+    import_command(sources, task, ego, reference, out, window, max_steps)
+
+
+@app.command("grade")
+def grade_cmd(
+    sources: Optional[list[Path]] = typer.Argument(None, help="Recordings to grade (as jetx import), or use --live."),
+    live: Optional[str] = typer.Option(None, "--live", help="HOST:PORT of a Tacview real-time telemetry host."),
+    tree: Path = typer.Option(..., "--tree", help="A tree JSON written by `jetx fit` (or a run)."),
+    task: str = typer.Option(..., "--task", help="follow, chase or land."),
+    ego: str = typer.Option(..., "--ego", help="The graded jet: object id, Name, Pilot or CallSign."),
+    reference: str = typer.Option(..., "--reference", help="The reference jet, or runway:LAT,LON,ALT_M,HEADING_DEG."),
+    as_json: bool = typer.Option(False, "--json", help="One JSON object per line per episode."),
+    password: str = typer.Option("", "--password", help="The telemetry host's password."),
+    window: float = typer.Option(0.5, "--window", help="Half-width (s) of the velocity / acceleration fits."),
+    max_steps: Optional[int] = typer.Option(None, "--max-steps", min=1, max=MAX_SORTIE_STEPS,
+                                            help="Cut longer spans into episodes of this many steps."),
+    retries: int = typer.Option(3, "--retries", min=0, max=1000, help="Live: reconnections tried in a row."),
+    retry_delay: float = typer.Option(2.0, "--retry-delay", min=0.0, max=600.0, help="Live: seconds between them."),
+    timeout: float = typer.Option(60.0, "--timeout", min=0.1, max=3600.0, help="Live: a silent stream is dropped "
+                                  "after this many seconds."),
+) -> None:
+    """Grade recorded or live sorties with a reward tree: each episode's return and the leaves it visited."""
+    from jetx.commands.sorties import grade_command
+
+    grade_command(sources or [], live, tree, task, ego, reference, as_json, password, window, max_steps, retries,
+                  retry_delay, timeout)
+
+
 def _one_line(text: str) -> str:
     return " ".join(str(text).split())
 

@@ -10,3 +10,10 @@ MAX_PREFS = 100_000_000     # preference budget of one run
 MAX_ROLLOUTS = 100_000      # evaluation episodes per agent (the paper's: 100)
 MAX_LEAVES = 10_000         # reward-tree leaf limit (the paper's: 100)
 MAX_COUNT = 100_000_000     # transitions collected or gradient steps taken by `jetx pretrain`
+
+# Recorded sorties (`jetx import`, `jetx grade --live`; jetx.sorties)
+MAX_RECORDING_BYTES = 2 * 1024**3   # one recording's text, uncompressed (a zip member is checked before reading)
+MAX_ZIP_RATIO = 200                 # uncompressed / compressed size of a zipped recording (ACMI text: ~10-30)
+MAX_LIVE_LINE_BYTES = 1024**2       # one line of a live telemetry stream
+MAX_LIVE_EPISODE_S = 4 * 3600.0     # a live episode longer than this is graded and a new one begins
+MAX_SORTIE_STEPS = 100_000          # 1 s steps of one imported episode (about 28 hours)

@@ -28,6 +28,7 @@ times objects were removed. A malformed line is a `JetxError` "FILE line N: ..."
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 from typing import Callable, Iterable, Optional
 
@@ -114,22 +115,21 @@ class Recording:
     end_time: float = 0.0
 
 
+_UNESCAPE = re.compile(r"\\(.)", re.S)
+
+
 def _split_props(text: str) -> list[str]:
-    """Split on commas not escaped with a backslash, unescaping (ACMI's escaping rule)."""
-    out, cur, esc = [], [], False
-    for ch in text:
-        if esc:
-            cur.append(ch)
-            esc = False
-        elif ch == "\\":
-            esc = True
-        elif ch == ",":
-            out.append("".join(cur))
-            cur = []
+    """Split on commas not escaped with a backslash, then unescape (ACMI's escaping rule).
+
+    Pieces of a plain split are joined back while the one before ends in an odd number of backslashes
+    (its comma was escaped)."""
+    out: list[str] = []
+    for piece in text.split(","):
+        if out and (len(out[-1]) - len(out[-1].rstrip("\\"))) % 2 == 1:
+            out[-1] += "," + piece
         else:
-            cur.append(ch)
-    out.append("".join(cur))
-    return out
+            out.append(piece)
+    return [_UNESCAPE.sub(r"\1", p) for p in out]
 
 
 def _key_values(text: str, where: str) -> list[tuple[str, str]]:

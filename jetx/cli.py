@@ -502,11 +502,15 @@ def import_cmd(
                                  "velocity and acceleration; wider smooths noisy recordings more."),
     max_steps: Optional[int] = typer.Option(None, "--max-steps", min=1, max=MAX_SORTIE_STEPS,
                                             help="Cut longer spans into episodes of this many 1 s steps."),
+    run: Optional[Path] = typer.Option(None, "--run", help="Also write the sorties as a run folder, for view, "
+                                       "replay, report and label."),
+    tree: Optional[Path] = typer.Option(None, "--tree", help="With --run: a tree JSON whose leaves and rewards "
+                                        "colour the views."),
 ) -> None:
     """Import recorded sorties (Tacview ACMI, state logs) as trajectories for jetx fit, score, explain, query."""
     from jetx.commands.sorties import import_command
 
-    import_command(sources, task, ego, reference, out, window, max_steps)
+    import_command(sources, task, ego, reference, out, window, max_steps, run, tree)
 
 
 @app.command("grade")

@@ -21,17 +21,37 @@ def _check_out(out: Path) -> None:
 
 
 def import_command(sources: Sequence[Path], task: str, ego: str, reference: str, out: Path, window_s: float,
-                   max_steps: Optional[int]) -> None:
-    """Import recordings into a features table and its states sidecar (nothing written on any error)."""
+                   max_steps: Optional[int], run: Optional[Path] = None, tree_path: Optional[Path] = None) -> None:
+    """Import recordings into a features table, its states sidecar and optionally a run folder (nothing
+    written on bad input)."""
     from jetx.sorties.episodes import parse_reference
+    from jetx.sorties.runs import write_sortie_run
+    from jetx.trainer.loop.store import store_path
     from jetx.trainer.reward.tabular import write_rows
+    from jetx.trainer.reward.tree import RewardTree
 
     _check_out(out)
+    if tree_path is not None and run is None:
+        raise JetxError("--tree colours the run folder's views: give --run too")
+    if run is not None and store_path(run).exists():
+        raise JetxError(f"{run}: a run already exists there; choose another --run")
+    tree = None
+    if tree_path is not None:
+        if not Path(tree_path).is_file():
+            raise JetxError(f"{tree_path}: no such file")
+        tree = RewardTree.load(str(tree_path))
     result = import_sorties(list(sources), task, ego, parse_reference(reference, task), window_s, max_steps)
+    if tree is not None:
+        for k, s in enumerate(result.sorties):
+            grade(tree, s, k)  # a tree using a feature the sorties lack is refused before anything is written
     features, states = result.features_table(), result.states_table()
     side = states_path(out)
     write_rows(features, out)
     write_rows(states, side)
+    if run is not None:
+        write_sortie_run(run, task, result.sorties, tree)
+        typer.echo(f"wrote run folder {run} ({len(result.sorties)} trajectories): jetx view / replay / report / "
+                   f"label {run}")
     for note in result.notes:
         typer.echo(f"note: {note}", err=True)
     steps = sum(s.steps for s in result.sorties)

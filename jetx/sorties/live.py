@@ -98,9 +98,7 @@ class LiveGrader:
 
     def close(self) -> list[Grade]:
         """The stream ended: grade what is left, and get ready for a new connection (the host sends the
-        header and every object again)."""
-        if self._partial:
-            self.parser.feed([self._partial.rstrip("\r")])
+        header and every object again). An unfinished last line is a stream cut mid-line: dropped."""
         out = self._grade_ended() if len(self.parser.recording.header) == 2 else []
         self._reset()
         return out

@@ -183,3 +183,34 @@ def test_live_needs_a_telemetry_host():
         with pytest.raises(JetxError, match="not a Tacview real-time telemetry host"):
             grade_live(f"127.0.0.1:{port}", grader, retries=0)
         t.join(5.0)
+
+
+def test_live_reconnects_after_a_drop_and_keeps_only_the_graded_jets(chase_flights, tmp_path):
+    tree = _tree(tmp_path)
+    text = export(chase_flights[:2], np.random.default_rng(10), same_pilots=True)
+    served = []
+
+    def host(srv: socket.socket) -> None:
+        for part in (text[: len(text) // 3], text):  # the first stream drops a third of the way in
+            conn, _ = srv.accept()
+            with conn:
+                conn.sendall(b"XtraLib.Stream.0\nTacview.RealTimeTelemetry.0\nhost\n\0")
+                while not conn.recv(1024).endswith(b"\0"):
+                    pass
+                conn.sendall(part.encode())
+            served.append(len(part))
+
+    with socket.create_server(("127.0.0.1", 0)) as srv:
+        srv.settimeout(20.0)
+        t = threading.Thread(target=host, args=(srv,))
+        t.start()
+        grader = LiveGrader(tree, "chase", "viper1", "lead1")
+        seen = []
+        grades = grade_live(f"127.0.0.1:{srv.getsockname()[1]}", grader, retries=1, retry_delay_s=0.05,
+                            on_grade=lambda g: seen.append(grader.parser.recording.objects))
+        t.join(20.0)
+    assert len(served) == 2
+    full = [g for g in grades if g.steps == 20]
+    assert len(full) == 2  # the second, complete stream's two episodes (the dropped one graded what it had)
+    tanker = [o for objects in seen for o in objects.values() if "KC-135" in o.names.get("Name", set())]
+    assert tanker and all(not o.times for o in tanker)  # other traffic: properties only, no samples

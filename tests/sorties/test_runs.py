@@ -78,3 +78,23 @@ def test_label_session_opens_on_imported_sorties(chase_flights, tmp_path):
     run = write_sortie_run(tmp_path / "run", "chase", found)
     with LabelSession(run, ["instructor1"], port=0) as session:
         assert "instructor1" in session.urls()["instructor1"]
+
+
+def test_run_takes_a_tree_fitted_on_a_feature_subset(chase_flights, tmp_path):
+    from jetx.sorties.acmi import parse_text
+    from jetx.sorties.episodes import sorties
+    from jetx.sorties.runs import write_sortie_run
+    from jetx.trainer.flight.features import FEATURE_INDEX
+    from jetx.trainer.reward.tree import RewardTree
+    from jetx.viz.scene.run_view import load_run_view
+
+    names = ["g_force", "dist"]  # a subset, in another order than the 30
+    tree = RewardTree(names, [1, 0, -1, -1, -1], [20.0, 3.0, np.nan, np.nan, np.nan], [1, 3, -1, -1, -1],
+                      [2, 4, -1, -1, -1], [0.0, -1.0, -5.0, -0.5, -2.0])
+    found = sorties(parse_text(export(chase_flights[:2], np.random.default_rng(14), same_pilots=True), "s"),
+                    "chase", "viper1", "lead1")
+    view = load_run_view(write_sortie_run(tmp_path / "run", "chase", found, tree))
+    for s, tv in zip(found, view.trajectories):
+        X = s.features[:, [FEATURE_INDEX[n] for n in names]]
+        np.testing.assert_array_equal(tv.leaves, tree.apply(X))
+        np.testing.assert_allclose(tv.predicted, tree.predict(X))

@@ -106,6 +106,7 @@ def test_zip_form_gives_the_same_table(chase_flights, tmp_path):
 
 def test_land_against_a_runway(land_flights):
     flights = land_flights[:3]
+    assert len(flights) == 3 and any(f.end_reason == "passed_touchdown" for f in flights)
     text = export(flights, np.random.default_rng(4), origin=(42.3, 41.6))
     rec = parse_text(text, "land.txt.acmi")
     for k, f in enumerate(flights):

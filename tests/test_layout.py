@@ -23,7 +23,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 # (importer prefix, imported prefix) pairs that go against the data flow.
-FORBIDDEN = [("jetx.trainer", p) for p in ("jetx.label", "jetx.viz", "jetx.explain", "jetx.sweep", "jetx.cli")]
+FORBIDDEN = [("jetx.trainer", p) for p in ("jetx.label", "jetx.viz", "jetx.explain", "jetx.sweep", "jetx.sorties",
+                                               "jetx.cli")]
 FORBIDDEN += [("jetx.explain", p) for p in ("jetx.viz", "jetx.label", "jetx.sweep", "jetx.cli")]
 FORBIDDEN += [("jetx.viz", "jetx.cli"), ("jetx.viz", "jetx.label"), ("jetx.web", "jetx.cli")]
 

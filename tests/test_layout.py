@@ -92,11 +92,12 @@ def _functions(tree: ast.AST) -> list[ast.FunctionDef | ast.AsyncFunctionDef]:
 
 
 def _numba_compiled(fn: ast.FunctionDef | ast.AsyncFunctionDef) -> bool:
-    """Decorated with numba's ``njit`` / ``jit`` (bare, called, or as ``numba.njit``)."""
+    """Decorated with numba's ``njit`` / ``jit`` (bare, called, or as ``numba.njit``) or with
+    `jetx.trainer.reward.jit.cached_njit`, njit with its cache."""
     for dec in fn.decorator_list:
         target = dec.func if isinstance(dec, ast.Call) else dec
         name = target.attr if isinstance(target, ast.Attribute) else getattr(target, "id", "")
-        if name in ("njit", "jit"):
+        if name in ("njit", "jit", "cached_njit"):
             return True
     return False
 
@@ -254,7 +255,8 @@ def test_the_output_command_and_size_checkers_find_their_offenders(tmp_path):
     body = "".join(f"    x{i} = {i}\n" for i in range(80))
     (pkg / "trainer" / "loop.py").write_text(
         "import rich.progress\nfrom typer import echo\n\n\ndef fit_command():\n    print('fitting')\n\n\n"
-        f"def long():\n{body}\n\n@njit(cache=True)\ndef kernel():\n{body}")
+        f"def long():\n{body}\n\n@njit(cache=True)\ndef kernel():\n{body}\n\n"
+        f"@cached_njit()\ndef cached_kernel():\n{body}")
     (pkg / "explain" / "tell.py").write_text("import click\n" + "\n" * 700)
     (pkg / "viz" / "plot.py").write_text("from jetx.commands import run\nfrom jetx.label import session\n")
     modules = module_files(tmp_path)

@@ -19,6 +19,7 @@ from jetx.trainer.flight.task_names import check_task
 from jetx.trainer.loop.annotators import ANY_HUMAN, check_annotator
 from jetx.trainer.loop.learners import LEARNERS
 from jetx.trainer.loop.store import RunStore
+from jetx.trainer.pets.planner_config import PlannerConfig
 from jetx.trainer.reward.recipes import DEFAULT_RECIPE, TreeRecipe, is_tree_model, recipe_for, task_return_sign
 
 MODELS = tuple(LEARNERS)
@@ -62,9 +63,9 @@ class TrainConfig:
         nn_inputs: the NN's input scaling, `jetx.trainer.reward.nn.NNConfig.input_scaling`: 'running'
             (standardised on all data so far, at every update; measured better, docs/training.md), 'raw'
             (the authors') or 'frozen' (standardised on the first update's data).
-        planner_horizon, planner_iterations, planner_candidates, planner_elites: PETS CEM settings
-            (section "Model-based RL Algorithm": H = 10, 10 iterations, 20 candidates, 5 elites). Tests and
-            quick looks may lower them; the reference data and `jetx eval` then use the same settings.
+        planner_horizon, planner_iterations, planner_candidates, planner_elites: PETS CEM settings, by
+            default `PlannerConfig`'s (the paper's: H = 10, 10 iterations, 20 candidates, 5 elites). Tests
+            and quick looks may lower them; the reference data and `jetx eval` then use the same settings.
         reference_rollouts: oracle- and random-agent episodes behind the ORR medians (100, as `jetx eval`).
         eval_trajectories: size of the fixed evaluation dataset (noisy oracle agent; the paper gives no
             size).
@@ -96,10 +97,10 @@ class TrainConfig:
     max_leaves: int | None = None
     return_sign: str | None = None
     nn_inputs: str = "running"
-    planner_horizon: int = 10
-    planner_iterations: int = 10
-    planner_candidates: int = 20
-    planner_elites: int = 5
+    planner_horizon: int = PlannerConfig.horizon
+    planner_iterations: int = PlannerConfig.iterations
+    planner_candidates: int = PlannerConfig.candidates
+    planner_elites: int = PlannerConfig.elites
     reference_rollouts: int = 100
     eval_trajectories: int = 100
     eval_noise_max: float = 1.0

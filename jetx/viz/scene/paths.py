@@ -131,7 +131,7 @@ def segment_colors(traj: TrajView, step: np.ndarray, mode: str, ranges: dict[str
         leaves = traj.leaves[step] if traj.length else np.zeros(len(step), np.int64)
         return leaf_colors(leaves)
     kind = "oracle" if mode == "oracle return" else "predicted"
-    value = traj.oracle_return if kind == "oracle" else traj.predicted_return
+    value = traj.return_of(kind)
     lo, hi = ranges[kind]
     return np.broadcast_to(return_colors(np.array(value), lo, hi), (len(step), 3))
 

@@ -24,6 +24,15 @@ from jetx.trainer.reward.tree import RewardTree
 from jetx.trainer.loop.store import RunStore
 from jetx.viz.scene.geometry import JetTrack
 
+RETURN_KINDS = ("oracle", "predicted")  # whose rewards a return sums: the oracle's or the reward tree's
+
+
+def check_return_kind(kind: str) -> str:
+    """`kind` if it is one of `RETURN_KINDS`; JetxError otherwise."""
+    if kind not in RETURN_KINDS:
+        raise JetxError(f"unknown return kind {kind!r}: use 'oracle' or 'predicted'")
+    return kind
+
 
 @dataclass(eq=False)  # identity: the arrays make field-wise equality meaningless
 class TrajView:
@@ -59,12 +68,11 @@ class TrajView:
     @property
     def oracle_return(self) -> float:
         """Sum of oracle rewards."""
-        return float(np.sum(self.oracle_rewards))
+        return self.return_of("oracle")
 
-    @property
-    def predicted_return(self) -> float:
-        """Sum of predicted rewards (NaN without a tree)."""
-        return float(np.sum(self.predicted))
+    def return_of(self, kind: str) -> float:
+        """Sum of the rewards of `kind` (`RETURN_KINDS`): the oracle's, or the tree's (NaN without a tree)."""
+        return float(np.sum(self.oracle_rewards if check_return_kind(kind) == "oracle" else self.predicted))
 
     @property
     def order(self) -> int:
@@ -149,11 +157,8 @@ class RunView:
 
     def returns(self, kind: str = "oracle") -> np.ndarray:
         """Per-trajectory returns in id order; kind 'oracle' or 'predicted'."""
-        if kind == "oracle":
-            return np.array([t.oracle_return for t in self.trajectories])
-        if kind == "predicted":
-            return np.array([t.predicted_return for t in self.trajectories])
-        raise JetxError(f"unknown return kind {kind!r}: use 'oracle' or 'predicted'")
+        check_return_kind(kind)
+        return np.array([t.return_of(kind) for t in self.trajectories])
 
     def select(self, leaf: int | None = None, return_range: tuple[float, float] | None = None,
                episode_range: tuple[int, int] | None = None, return_kind: str = "oracle") -> list[TrajView]:

@@ -1,8 +1,9 @@
 """The `jetx` command line: argument parsing only.
 
-Every command parses its options and calls one library function; the logic lives in jetx.trainer,
-jetx.explain and jetx.viz so that all of it is usable from Python too. Bad input raises
-`jetx.errors.JetxError`, which `main` prints as one line on stderr with exit code 2.
+Every command parses its options and calls one `jetx.commands.<area>.<name>_command`, which calls the
+library (jetx.trainer, jetx.explain, jetx.viz, ...: functions that return data, usable from Python too) and
+does the printing, progress display and file writing. Bad input raises `jetx.errors.JetxError`, which
+`main` prints as one line on stderr with exit code 2.
 """
 
 from __future__ import annotations

@@ -44,8 +44,8 @@ import hashlib
 import io
 import json
 import os
-import sys
 import time
+import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -55,6 +55,7 @@ import numpy as np
 from jetx.errors import JetxError
 from jetx.paths import ASSETS_DIR
 from jetx.trainer.flight.trajectory import Trajectory
+from jetx.trainer.pets.planner_config import PlannerConfig
 
 FORMAT = "jetx.reference"
 FORMAT_VERSION = 1
@@ -195,10 +196,8 @@ class NoisyPolicy:
         return np.clip(a + self.sigma * self.rng.standard_normal(a.shape), -1.0, 1.0)
 
 
-def planner_config(fields: dict[str, Any]) -> Any:
+def planner_config(fields: dict[str, Any]) -> PlannerConfig:
     """A `PlannerConfig` from a dict of its fields (JetxError naming a bad one)."""
-    from jetx.trainer.pets.planner import PlannerConfig
-
     try:
         return PlannerConfig(**fields)
     except (TypeError, ValueError) as exc:
@@ -385,7 +384,7 @@ def load_reference(settings: ReferenceSettings, progress: Progress | None = None
 
     Args:
         settings: how the data must have been made.
-        progress: called while building.
+        progress: called while building; when given, a UserWarning also says why no stored file served.
         build: build (and cache) it when no valid file exists; otherwise JetxError.
     """
     exact = cache_path(settings)
@@ -409,9 +408,9 @@ def load_reference(settings: ReferenceSettings, progress: Progress | None = None
     if not build:
         raise JetxError(f"no reference data for {settings.task} with these settings (the shipped {asset.name} "
                         f"is not used: {asset_why})")
-    if progress is not None:  # say why the minutes of building are spent
-        sys.stderr.write(f"reference data for {settings.task}: the shipped {asset.name} is not used: {asset_why}; "
-                         "building it\n")
+    if progress is not None:  # someone watches the build: say why its minutes are spent
+        warnings.warn(f"reference data for {settings.task}: the shipped {asset.name} is not used: {asset_why}; "
+                      "building it", stacklevel=2)
     ref = build_reference(settings, progress)
     ref.info["asset_not_used"] = asset_why
     try:

@@ -23,7 +23,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 # (importer prefix, imported prefix) pairs that go against the data flow.
-FORBIDDEN = [("jetx.trainer", p) for p in ("jetx.label", "jetx.viz", "jetx.explain", "jetx.sweep", "jetx.cli")]
+FORBIDDEN = [("jetx.trainer", p) for p in ("jetx.label", "jetx.viz", "jetx.explain", "jetx.sweep", "jetx.sorties",
+                                               "jetx.cli")]
 FORBIDDEN += [("jetx.explain", p) for p in ("jetx.viz", "jetx.label", "jetx.sweep", "jetx.cli")]
 FORBIDDEN += [("jetx.viz", "jetx.cli"), ("jetx.viz", "jetx.label"), ("jetx.web", "jetx.cli")]
 
@@ -92,8 +93,7 @@ def _functions(tree: ast.AST) -> list[ast.FunctionDef | ast.AsyncFunctionDef]:
 
 
 def _numba_compiled(fn: ast.FunctionDef | ast.AsyncFunctionDef) -> bool:
-    """Decorated with numba's ``njit`` / ``jit`` (bare, called, or as ``numba.njit``) or with
-    `jetx.trainer.reward.jit.cached_njit`, njit with its cache."""
+    """Decorated with numba's ``njit`` / ``jit`` or jetx's ``cached_njit`` (bare, called, or as ``numba.njit``)."""
     for dec in fn.decorator_list:
         target = dec.func if isinstance(dec, ast.Call) else dec
         name = target.attr if isinstance(target, ast.Attribute) else getattr(target, "id", "")
@@ -255,8 +255,7 @@ def test_the_output_command_and_size_checkers_find_their_offenders(tmp_path):
     body = "".join(f"    x{i} = {i}\n" for i in range(80))
     (pkg / "trainer" / "loop.py").write_text(
         "import rich.progress\nfrom typer import echo\n\n\ndef fit_command():\n    print('fitting')\n\n\n"
-        f"def long():\n{body}\n\n@njit(cache=True)\ndef kernel():\n{body}\n\n"
-        f"@cached_njit()\ndef cached_kernel():\n{body}")
+        f"def long():\n{body}\n\n@njit(cache=True)\ndef kernel():\n{body}")
     (pkg / "explain" / "tell.py").write_text("import click\n" + "\n" * 700)
     (pkg / "viz" / "plot.py").write_text("from jetx.commands import run\nfrom jetx.label import session\n")
     modules = module_files(tmp_path)

@@ -6,9 +6,12 @@ it through the function of the medium it lands in, and through no other:
 
 * `html_text` / `html_attr`: HTML pages (reports, the proxies' pages);
 * `markdown`: viser's GUI markdown, which renders HTML as well as markdown;
-* `code_block`: text shown verbatim in a viser markdown code block (stories);
+* `code_block`: text shown verbatim in a markdown code block (stories);
+* `code_span`: one line shown verbatim in a markdown inline code span;
 * `dot`: Graphviz DOT double-quoted strings;
 * `acmi`: Tacview ACMI property values;
+* `plotly`: plotly figure text (titles, axis titles, legend names, annotations, hover texts and templates);
+* `rerun_path_part`: one part of a Rerun entity path;
 * `terminal`: text printed to a terminal or a log line.
 
 Each function takes any `str` (lone surrogates included, as `os.fsdecode` makes of non-UTF-8 bytes) and
@@ -92,6 +95,16 @@ def code_block(text: str) -> str:
     return printable(text, newlines=True).replace("`", "\u02cb")
 
 
+def code_span(text: str) -> str:
+    """One line for the inside of a single-backtick markdown code span, shown verbatim.
+
+    Inside a code span nothing is markup, so only a backtick (which would close it) and line breaks
+    (a blank line would end the paragraph) matter: backticks become the look-alike U+02CB and control
+    characters are made visible.
+    """
+    return printable(text).replace("`", "\u02cb")
+
+
 def dot(text: str) -> str:
     """Text for the inside of a Graphviz DOT double-quoted string (a label or an id).
 
@@ -104,3 +117,23 @@ def dot(text: str) -> str:
 def acmi(text: str) -> str:
     """Text for a Tacview ACMI property value: commas and backslashes escaped, one line."""
     return printable(text).replace("\\", "\\\\").replace(",", "\\,")
+
+
+def plotly(text: str) -> str:
+    """Text for a plotly figure: titles, axis titles, legend names, annotations, hover texts and the
+    literal parts of hover templates.
+
+    plotly.js turns `<b>`, `<a href>`, `<span style>`, `<br>`, ... into SVG elements, decodes `&...;`
+    character references, substitutes `%{...}` in templates and hands `$...$` to MathJax: so `&`, `<`,
+    `>`, `%` and `$` become numeric character references, which plotly shows as the characters.
+    """
+    refs = {"&": "&amp;", "<": "&lt;", ">": "&gt;", "%": "&#37;", "$": "&#36;"}
+    return "".join(refs.get(ch, ch) for ch in printable(text))
+
+
+def rerun_path_part(text: str) -> str:
+    """One part of a Rerun entity path (between slashes), by Rerun's own escaping: a name with `/`,
+    spaces or other special characters stays one part and reads back as itself."""
+    import rerun as rr  # optional dependency: only the Rerun export calls this
+
+    return rr.escape_entity_path_part(printable(text))

@@ -18,11 +18,12 @@ from __future__ import annotations
 
 from collections import defaultdict
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
-from jetx.explain.render import markdown_table, signed, text_table
+from jetx import escape
+from jetx.explain.render import code, markdown_table, signed, text_lines, text_table
 from jetx.explain.source import ExplainSource
 from jetx.explain.terms import formula_text
 from jetx.trainer.reward.tree import Condition
@@ -156,9 +157,10 @@ class LeafComparison:
 
     # -- text ------------------------------------------------------------------------------------------
 
-    def _summary_lines(self) -> list[str]:
+    def _summary_lines(self, names: Callable[[str], str] = str) -> list[str]:
+        """The summary; `names` shows rules and formulas (as Markdown code)."""
         a, b = self.leaf_a, self.leaf_b
-        with_formula = lambda rule, formula: _conj(rule) + (f"; reward = {formula}" if formula else "")
+        with_formula = lambda rule, formula: names(_conj(rule)) + (f"; reward = {names(formula)}" if formula else "")
         lines = [
             f"leaf {a}: {with_formula(self.rule_a, self.formula_a)}",
             f"leaf {b}: {with_formula(self.rule_b, self.formula_b)}",
@@ -187,11 +189,12 @@ class LeafComparison:
             )
         return lines
 
-    def _pref_rows(self) -> list[list[str]]:
+    def _pref_rows(self, name: Callable[[str], str] = str) -> list[list[str]]:
+        """The preferences' table rows; `name` shows the annotator (as Markdown code)."""
         return [
             [str(r.id), f"{r.winner} (leaf {r.winner_leaf})" if r.winner_leaf else f"{r.winner} (tie)",
              str(r.loser), f"{r.p:.2f}", signed(r.winner_g), signed(r.loser_g),
-             "low-g winner" if r.low_g_winner and r.winner_leaf else "", r.annotator]
+             "low-g winner" if r.low_g_winner and r.winner_leaf else "", name(r.annotator)]
             for r in self.preferences[:MAX_ROWS]
         ]
 
@@ -232,7 +235,7 @@ class LeafComparison:
             lines.append("  salient:")
             lines += [f"    {s}" for s in salient]
         lines += [f"note: {n}" for n in self.notes]
-        return "\n".join(lines)
+        return text_lines(lines)
 
     @staticmethod
     def _score(reward: float, formula: str | None) -> str:
@@ -243,18 +246,18 @@ class LeafComparison:
         lines = [
             f"### Leaf {self.leaf_a} ({self._score(self.reward_a, self.formula_a)}) vs leaf {self.leaf_b} "
             f"({self._score(self.reward_b, self.formula_b)})",
-            "", f"*{self.header}*", "",
+            "", f"*{escape.markdown(self.header)}*", "",
         ]
-        lines += [f"- {s}" for s in self._summary_lines()] + [""]
+        lines += [f"- {s}" for s in self._summary_lines(code)] + [""]
         if self.preferences:
-            lines += markdown_table(self._PREF_HEADER, self._pref_rows()) + [""]
+            lines += markdown_table(self._PREF_HEADER, self._pref_rows(code)) + [""]
             if len(self.preferences) > MAX_ROWS:
                 lines += [f"... {len(self.preferences) - MAX_ROWS} more", ""]
         salient = self._salient_lines()
         if salient:
             lines += ["**Salient:**", ""] + [f"- {s}" for s in salient] + [""]
-        lines += [f"> note: {n}" for n in self.notes]
-        return "\n".join(lines).rstrip() + "\n"
+        lines += [f"> note: {escape.markdown(n)}" for n in self.notes]
+        return text_lines(lines).rstrip() + "\n"
 
 
 def _conj(conds: list[Condition]) -> str:

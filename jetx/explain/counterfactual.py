@@ -31,7 +31,8 @@ from typing import Any
 import numpy as np
 
 from jetx.errors import JetxError
-from jetx.explain.render import oracle_note, signed
+from jetx import escape
+from jetx.explain.render import code, oracle_note, signed, text_lines
 from jetx.explain.source import ExplainSource
 from jetx.explain.terms import SlopeTerm, metres_per_unit, slope_terms
 from jetx.trainer.reward.tree import Condition, format_threshold
@@ -183,16 +184,16 @@ class StepExplanation:
             lines.append(f"  {opts[0]}:")
             lines += [f"    {s}" for s in opts[1:]]
         lines += [f"note: {n}" for n in self.notes]
-        return "\n".join(lines)
+        return text_lines(lines)
 
     def to_markdown(self) -> str:
         lines = [f"### Trajectory {self.traj}, t = {self.t}", "", self._title()[0].upper() + self._title()[1:], "",
-                 f"*{self.header}*", "", f"Path: `{self._path_text()}`", ""]
+                 f"*{escape.markdown(self.header)}*", "", f"Path: {code(self._path_text())}", ""]
         opts = self._option_lines()
-        if opts:
-            lines += [opts[0][0].upper() + opts[0][1:] + ":", ""] + [f"- {s}" for s in opts[1:]] + [""]
-        lines += [f"> note: {n}" for n in self.notes]
-        return "\n".join(lines).rstrip() + "\n"
+        if opts:  # the options' sentences name features and rules
+            lines += [opts[0][0].upper() + opts[0][1:] + ":", ""] + [f"- {escape.markdown(s)}" for s in opts[1:]] + [""]
+        lines += [f"> note: {escape.markdown(n)}" for n in self.notes]
+        return text_lines(lines).rstrip() + "\n"
 
     def to_dict(self) -> dict[str, Any]:
         return {

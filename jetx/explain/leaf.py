@@ -14,12 +14,13 @@ from the preference graph, so its won/lost record is shown beside it: leaf -> tr
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
 from jetx.explain.graph import preference_graph, record
-from jetx.explain.render import markdown_table, pct, signed, text_table
+from jetx import escape
+from jetx.explain.render import code, markdown_table, pct, signed, text_lines, text_table
 from jetx.explain.source import ExplainSource
 from jetx.explain.terms import SlopeTerm, formula_text, slope_terms
 from jetx.trainer.reward.tree import Condition
@@ -41,10 +42,12 @@ class TermUse:
     low: float | None  # lowest and highest reward it added there
     high: float | None
 
-    def row(self) -> list[str]:
+    def row(self, name: Callable[[str], str] = str) -> list[str]:
+        """The table row; `name` shows the feature (as Markdown code)."""
         t = self.term
         ends = sorted(float(t.value(v)) for v in (t.low, t.high))
-        return [t.feature, f"{t.slope:+.3g}" + (f" per {t.unit}" if t.unit else ""), t.clip_text().split(" ", 1)[1],
+        clip = t.clip_text()[len(t.feature) + 1:]  # the range, without the feature's name
+        return [name(t.feature), f"{t.slope:+.3g}" + (f" per {t.unit}" if t.unit else ""), clip,
                 f"{signed(ends[0])}..{signed(ends[1])}", signed(self.mean),
                 "-" if self.low is None else f"{signed(self.low)}..{signed(self.high)}"]
 
@@ -128,11 +131,12 @@ class LeafTrace:
         n = len(self.contributions) - MAX_ROWS
         return [f"  ... {n} more trajector{'y' if n == 1 else 'ies'} (--json lists all)"] if n > 0 else []
 
-    def _reward_text(self) -> str:
+    def _reward_text(self, formula: Callable[[str], str] = str) -> str:
+        """The leaf's reward; `formula` shows a linear leaf's formula (as Markdown code)."""
         if self.formula is None:
             return signed(self.reward)
         lo, hi = self.reward_range or (self.reward, self.reward)
-        return f"= {self.formula}; from {signed(lo)} to {signed(hi)}, mean {signed(self.reward)}"
+        return f"= {formula(self.formula)}; from {signed(lo)} to {signed(hi)}, mean {signed(self.reward)}"
 
     def _term_lines(self) -> list[str]:
         if not self.terms:
@@ -178,26 +182,26 @@ class LeafTrace:
         lines.append("  " + self._check_line())
         lines += [f"fragile: {reason}" for reason in self.fragile]
         lines += [f"note: {n}" for n in self.notes]
-        return "\n".join(lines)
+        return text_lines(lines)
 
     def to_markdown(self) -> str:
         """Markdown for reports."""
-        lines = [f"### Leaf {self.leaf} of {self.n_leaves}: reward {self._reward_text()}", "",
-                 f"*{self.header}*", "", f"Rule: `{_conj(self.rule)}`", ""]
+        lines = [f"### Leaf {self.leaf} of {self.n_leaves}: reward {self._reward_text(code)}", "",
+                 f"*{escape.markdown(self.header)}*", "", f"Rule: {code(_conj(self.rule))}", ""]
         if [str(c) for c in self.path] != [str(c) for c in self.rule]:
-            lines += [f"Path: `{' -> '.join(str(c) for c in self.path)}`", ""]
+            lines += [f"Path: {code(' -> '.join(str(c) for c in self.path))}", ""]
         if self.terms:
             terms = self._term_lines()
             lines += [terms[0][0].upper() + terms[0][1:], ""]
             lines += markdown_table(["feature", "slope", "clipped to", "reward at low..high", "mean on data",
-                                     "range on data"], [u.row() for u in self.terms]) + [""]
+                                     "range on data"], [u.row(code) for u in self.terms]) + [""]
         lines += [self._equation_line().replace("eq. reward_prediction", "Eq. `reward_prediction`"), ""]
         if self.contributions:
             lines += markdown_table(self._header(), self._rows()) + [""]
         lines.append(self._check_line())
         lines += ["", *[f"**Fragile:** {reason}" for reason in self.fragile]] if self.fragile else []
-        lines += ["", *[f"> note: {n}" for n in self.notes]] if self.notes else []
-        return "\n".join(lines).rstrip() + "\n"
+        lines += ["", *[f"> note: {escape.markdown(n)}" for n in self.notes]] if self.notes else []
+        return text_lines(lines).rstrip() + "\n"
 
 
 def _cond(c: Condition) -> dict[str, Any]:

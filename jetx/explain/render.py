@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from typing import Iterable, Sequence
 
+from jetx import escape
+
 REWARD_DIGITS = 2  # decimals of rewards, returns and g in text output
 
 
@@ -65,6 +67,17 @@ def text_table(header: Sequence[str], rows: Sequence[Sequence[str]], indent: str
         return (indent + "  ".join(out)).rstrip()
 
     return [line(header), *[line(r) for r in rows]]
+
+
+def text_lines(lines: Iterable[str]) -> str:
+    """Report lines joined for a terminal, each one printable line: a name's newline cannot forge a
+    line nor its escape sequence rewrite the screen (Markdown forms too: they are printed as well)."""
+    return "\n".join(escape.terminal(line) for line in lines)
+
+
+def code(text: str) -> str:
+    """Text holding names (a rule, a formula, a feature) as a Markdown inline code span."""
+    return f"`{escape.code_span(text)}`"
 
 
 def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:

@@ -24,11 +24,12 @@ Each path condition is printed as the tree tests it (so a feature may appear twi
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
-from jetx.explain.render import markdown_table, oracle_note, signed, step_range
+from jetx import escape
+from jetx.explain.render import code, markdown_table, oracle_note, signed, step_range, text_lines
 from jetx.explain.source import ExplainSource
 from jetx.explain.terms import formula_text
 from jetx.trainer.reward.tree import Condition
@@ -130,8 +131,9 @@ class Story:
             text += f"{signed(seg.reward)} x {seg.steps}"
         return text + f" = {signed(seg.total)}" + oracle_note(seg.oracle_total, "  ")
 
-    def _title(self) -> str:
-        bits = [self.task] if self.task else []
+    def _title(self, name: Callable[[str], str] = str) -> str:
+        """The first line; `name` shows the task (escaped for Markdown)."""
+        bits = [name(self.task)] if self.task else []
         bits.append(f"{self.length} steps")
         text = f"trajectory {self.traj} ({', '.join(bits)}): predicted return {signed(self.predicted_return)}"
         if self.oracle_return is not None:
@@ -166,19 +168,21 @@ class Story:
         if ext:
             lines.append(ext)
         lines += [f"note: {n}" for n in self._caveats()]
-        return "\n".join(lines)
+        return text_lines(lines)
 
     def to_markdown(self) -> str:
         """A heading, the program in a code block, and a table of the segments."""
-        lines = [f"### Trajectory {self.traj}", "", self._title()[0].upper() + self._title()[1:], "",
-                 f"*{self.header}*", "", "```text"]
-        lines += [INDENT * pl.depth + pl.text for pl in self.program()]
+        title = self._title(escape.markdown)
+        lines = [f"### Trajectory {self.traj}", "", title[0].upper() + title[1:], "",
+                 f"*{escape.markdown(self.header)}*", "", "```text"]
+        lines += [escape.code_block(INDENT * pl.depth + pl.text) for pl in self.program()]
         lines += [self._return_line(), "```", ""]
         with_oracle = self.oracle_return is not None
         header = ["steps", "leaf", "rule", "reward/step", "total"] + (["oracle"] if with_oracle else [])
         rows = [
-            [step_range(s.t_start, s.t_end), str(s.leaf), " and ".join(str(c) for c in s.rule) or "(all)",
-             signed(s.reward) + (f" (mean of {s.formula[2:]})" if s.formula else ""), signed(s.total)]
+            [step_range(s.t_start, s.t_end), str(s.leaf), code(" and ".join(str(c) for c in s.rule)) if s.rule
+             else "(all)", signed(s.reward) + (f" (mean of {code(s.formula[2:])})" if s.formula else ""),
+             signed(s.total)]
             + ([signed(s.oracle_total)] if with_oracle else [])
             for s in self.segments
         ]
@@ -186,8 +190,8 @@ class Story:
         ext = self._extremes_line()
         if ext:
             lines += [ext[0].upper() + ext[1:] + ".", ""]
-        lines += [f"> note: {n}" for n in self._caveats()]
-        return "\n".join(lines).rstrip() + "\n"
+        lines += [f"> note: {escape.markdown(n)}" for n in self._caveats()]
+        return text_lines(lines).rstrip() + "\n"
 
     def to_dict(self) -> dict[str, Any]:
         """The same content, structured; `program` holds the text lines with their depth."""

@@ -13,7 +13,9 @@ from typing import Any
 
 import numpy as np
 
+from jetx import escape
 from jetx.explain.leaf import fitted_rewards, fragility
+from jetx.explain.render import code, text_lines
 from jetx.explain.source import ExplainSource
 from jetx.explain.terms import SlopeTerm, slope_terms
 from jetx.trainer.reward.tree import format_threshold
@@ -111,7 +113,8 @@ class TreeSummary:
         }
 
     def _lines(self, md: bool) -> list[str]:
-        code = (lambda s: f"`{s}`") if md else (lambda s: s)
+        prose = escape.markdown if md else str  # the task, in prose
+        quoted = code if md else str  # names, as inline code
         lines = []
         trained = (f"fitted on {self.n_train_traj} trajectories ({self.n_train_steps} timesteps) and "
                    f"{self.n_prefs} preferences; g from {self.g_origin}")
@@ -123,9 +126,9 @@ class TreeSummary:
         usage = self.usage()
         for name in self.feature_order:
             u = usage[name]
-            lines.append(f"  {code(name)}: {u['splits']} split{'s' * (u['splits'] != 1)}, {u['timesteps']} timesteps")
+            lines.append(f"  {quoted(name)}: {u['splits']} split{'s' * (u['splits'] != 1)}, {u['timesteps']} timesteps")
             for s in (s for s in self.splits if s.feature == name):
-                lines.append(f"    {code(s.rule())}: {s.n_left} | {s.n_right}  (node {s.node}, depth {s.depth})")
+                lines.append(f"    {quoted(s.rule())}: {s.n_left} | {s.n_right}  (node {s.node}, depth {s.depth})")
             slope = self._slope_line(name)
             if slope:
                 lines.append(f"    {slope}")
@@ -134,14 +137,14 @@ class TreeSummary:
         agree = self.agreement()
         lines.append("")
         if agree is None:
-            why = "task unknown" if self.task is None else f"no oracle for task {self.task!r}"
+            why = "task unknown" if self.task is None else f"no oracle for task {prose(repr(self.task))}"
             lines.append(f"oracle features: not shown ({why})")
         else:
-            lines.append(f"oracle ({self.task}) uses: {', '.join(code(f) for f in self.oracle_features or [])}")
-            lines.append(f"  used by both tree and oracle: {_names(agree['both'], code)}")
-            lines.append(f"  oracle features the tree never uses (no split, no slope): {_names(agree['oracle_only'], code)}")
+            lines.append(f"oracle ({prose(self.task or '')}) uses: {', '.join(quoted(f) for f in self.oracle_features or [])}")
+            lines.append(f"  used by both tree and oracle: {_names(agree['both'], quoted)}")
+            lines.append(f"  oracle features the tree never uses (no split, no slope): {_names(agree['oracle_only'], quoted)}")
             lines.append(f"  tree features the oracle does not use (possible causal confusion): "
-                         f"{_names(agree['tree_only'], code)}")
+                         f"{_names(agree['tree_only'], quoted)}")
         if self.correlation is not None:
             lines.append(f"predicted vs oracle reward over {self.n_corr_steps} training timesteps: "
                          f"correlation {self.correlation:.3f}")
@@ -158,11 +161,11 @@ class TreeSummary:
         lines += ["rules:"] + ["  " + s for s in self.rules_text.splitlines()] + [""]
         lines += self._lines(md=False)
         lines += [f"note: {n}" for n in self.notes]
-        return "\n".join(lines).rstrip()
+        return text_lines(lines).rstrip()
 
     def to_markdown(self) -> str:
-        lines = [f"### Reward tree: {self.n_leaves} leaves, depth {self.depth}", "", f"*{self.header}*", "",
-                 "```text", self.rules_text, "```", ""]
+        lines = [f"### Reward tree: {self.n_leaves} leaves, depth {self.depth}", "", f"*{escape.markdown(self.header)}*",
+                 "", "```text", *(escape.code_block(line) for line in self.rules_text.splitlines()), "```", ""]
         body = self._lines(md=True)
         # indented bullets: '  x' -> '  - x', top lines -> '- x' under their heading
         for line in body:
@@ -176,8 +179,8 @@ class TreeSummary:
                 if lines and lines[-1].lstrip().startswith("- "):
                     lines.append("")  # end the list, or Markdown would continue its last item
                 lines.append(line[0].upper() + line[1:])
-        lines += ["", *[f"> note: {n}" for n in self.notes]]
-        return "\n".join(lines).rstrip() + "\n"
+        lines += ["", *[f"> note: {escape.markdown(n)}" for n in self.notes]]
+        return text_lines(lines).rstrip() + "\n"
 
 
 def _names(names: list[str], code: Any) -> str:

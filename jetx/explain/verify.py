@@ -40,7 +40,8 @@ from typing import Any, Sequence
 import numpy as np
 
 from jetx.errors import JetxError
-from jetx.explain.render import pct, text_table
+from jetx import escape
+from jetx.explain.render import pct, text_lines, text_table
 from jetx.explain.source import ExplainSource
 from jetx.explain.terms import SlopeTerm, formula_text, slope_terms
 from jetx.trainer.reward.tree import RewardTree, format_threshold
@@ -515,7 +516,7 @@ class Verification:
                          f"({pct(self.share[0])} to {pct(self.share[1])}; from the leaf provenance, without "
                          "per-step features)")
         lines += [f"note: {n}" for n in self.notes]
-        return "\n".join(lines)
+        return text_lines(lines)
 
     def _where(self, e: Extreme) -> str:
         shown = list(dict.fromkeys([*self.region.box, *e.features]))
@@ -531,7 +532,7 @@ class Verification:
                        f"{other} outside {outside.value:+.4g}, {self._where(outside)})")
 
     def to_markdown(self) -> str:
-        return "```text\n" + self.to_text() + "\n```"
+        return "```text\n" + escape.code_block(self.to_text()) + "\n```"
 
 
 def _timestep_counts(tree: RewardTree, region: Region, X: np.ndarray | None, traj: np.ndarray | None,

@@ -29,6 +29,7 @@ import plotly.graph_objects as go
 from plotly.colors import qualitative, sample_colorscale
 from plotly.subplots import make_subplots
 
+from jetx import escape
 from jetx.errors import JetxError
 from jetx.viz.colors import (REGRET_COLORSCALE, RewardScale, format_number, leaf_clip_text, leaf_reward_text,
                               reward_text)
@@ -129,7 +130,8 @@ def learning_curves(runs: RunLike | MetricSeries | Sequence[RunLike | MetricSeri
                         horizontal_spacing=0.05)
     for col, (key, _, title) in enumerate(METRICS, start=1):
         any_data = False
-        for gi, (label, members) in enumerate(groups.items()):
+        for gi, (group, members) in enumerate(groups.items()):
+            label = escape.plotly(group)  # task and model come from the run's config
             colour = _GROUP_COLOURS[gi % len(_GROUP_COLOURS)]
             series = [d.metric_series(key) for d in members]
             series = [(e, v) for e, v in series if e.size]
@@ -138,7 +140,7 @@ def learning_curves(runs: RunLike | MetricSeries | Sequence[RunLike | MetricSeri
             any_data = True
             name = label if len(members) == 1 and len(groups) > 1 else f"{label} ({len(members)} runs)"
             if len(members) == 1 and len(groups) == 1:
-                name = members[0].name
+                name = escape.plotly(members[0].name)
             eps, med, q1, q3 = _pooled_quantiles(series, window)
             first = col == 1 or not any(
                 tr.legendgroup == label and tr.showlegend for tr in fig.data
@@ -224,7 +226,7 @@ def reward_scatter(run: RunLike) -> go.Figure:
     r = _pearson(data.oracle, pred)
     corr = f"correlation = {r:.3f}" if math.isfinite(r) else "correlation undefined: constant prediction"
     fig.update_layout(
-        title=dict(text=f"Predicted vs oracle reward by leaf ({data.name}, update {data.update.number}; "
+        title=dict(text=f"Predicted vs oracle reward by leaf ({escape.plotly(data.name)}, update {data.update.number}; "
                         f"{corr})", x=0.01),
         xaxis_title="oracle reward per step", yaxis_title="predicted reward per step", template="plotly_white",
         height=460, margin=dict(l=60, r=20, t=60, b=50),
@@ -319,7 +321,8 @@ def trajectory_plot(
     rows_by_traj = {int(t): np.flatnonzero(data.traj == t) for t in data.traj_ids}
     for r, name in enumerate(names, start=1):
         f = data.feature_names.index(name)
-        fig.update_yaxes(title_text=name, row=r, col=1)
+        shown = escape.plotly(name)
+        fig.update_yaxes(title_text=shown, row=r, col=1)
         for b in range(n_bins):
             members = np.flatnonzero(bins == b)
             if members.size == 0:
@@ -333,7 +336,7 @@ def trajectory_plot(
             fig.add_trace(go.Scatter(
                 x=x, y=y, mode="lines", line=dict(color=bin_colours[b], width=1.2), opacity=0.75,
                 showlegend=False, customdata=np.stack([tid, reg], axis=1),
-                hovertemplate=(f"trajectory %{{customdata[0]}}<br>t = %{{x}}<br>{name} = %{{y:.4g}}"
+                hovertemplate=(f"trajectory %{{customdata[0]}}<br>t = %{{x}}<br>{shown} = %{{y:.4g}}"
                                f"<br>{regret_label} %{{customdata[1]:.3f}}<extra></extra>"),
             ), row=r, col=1)
         specials = [(h, dict(color="black", width=2.2), f"trajectory {h}") for h in highlight]
@@ -344,7 +347,7 @@ def trajectory_plot(
             fig.add_trace(go.Scatter(
                 x=np.arange(rows.size), y=data.X[rows, f], mode="lines", line=line, name=label,
                 legendgroup=label, showlegend=r == 1,
-                hovertemplate=f"{label}<br>t = %{{x}}<br>{name} = %{{y:.4g}}<extra></extra>",
+                hovertemplate=f"{label}<br>t = %{{x}}<br>{shown} = %{{y:.4g}}<extra></extra>",
             ), row=r, col=1)
     # An invisible marker carries the regret colour bar (line traces cannot show one).
     fig.add_trace(go.Scatter(
@@ -355,7 +358,7 @@ def trajectory_plot(
     ), row=1, col=1)
     fig.update_xaxes(title_text="timestep", row=len(names), col=1)
     fig.update_layout(
-        title=dict(text=f"Trajectories coloured by {regret_label} ({data.name}, {data.traj_ids.size} "
+        title=dict(text=f"Trajectories coloured by {regret_label} ({escape.plotly(data.name)}, {data.traj_ids.size} "
                         "trajectories; dashed: highest predicted return)", x=0.01),
         height=max(320, 180 * len(names) + 110), template="plotly_white",
         margin=dict(l=70, r=20, t=90, b=50),
@@ -403,12 +406,13 @@ def partition_plot(
     _partition_regions(fig, sub, names, scale, (x0, x1, y0, y1))
     _partition_trajectories(fig, data, names, highlight, max_trajectories)
     fig.add_trace(_colour_bar_trace(scale, "reward"))
+    sx, sy = (escape.plotly(n) for n in names)
     fig.update_layout(
-        title=dict(text=f"Partition on {names[0]} and {names[1]}: {sub.tree.n_leaves} "
+        title=dict(text=f"Partition on {sx} and {sy}: {sub.tree.n_leaves} "
                         f"region{'s' if sub.tree.n_leaves != 1 else ''} of the {tree.n_leaves}-leaf tree "
-                        f"({data.name})", x=0.01),
-        xaxis=dict(title=names[0], range=[x0, x1], showgrid=False, zeroline=False),
-        yaxis=dict(title=names[1], range=[y0, y1], showgrid=False, zeroline=False),
+                        f"({escape.plotly(data.name)})", x=0.01),
+        xaxis=dict(title=sx, range=[x0, x1], showgrid=False, zeroline=False),
+        yaxis=dict(title=sy, range=[y0, y1], showgrid=False, zeroline=False),
         template="plotly_white", height=560, margin=dict(l=60, r=20, t=60, b=50),
         legend=dict(orientation="h", y=1.0, yanchor="bottom", x=0.5),
     )
@@ -439,7 +443,8 @@ def _partition_regions(fig: go.Figure, sub: Any, names: Sequence[str], scale: Re
             x=[lx, hx, hx, lx, lx], y=[ly, ly, hy, hy, ly], mode="lines", fill="toself",
             fillcolor=scale.css(val, 0.55), line=dict(color="rgba(60, 60, 60, 0.9)", width=1),
             hoveron="fills", name=f"leaf {leaf}", showlegend=False,
-            text=f"leaf {leaf} ({kind})<br>{rule}<br>reward {reward}{counts}", hoverinfo="text",
+            text=f"leaf {leaf} ({kind})<br>{escape.plotly(rule)}<br>reward {escape.plotly(reward)}{counts}",
+            hoverinfo="text",
         ))
         fig.add_annotation(x=(lx + hx) / 2, y=(ly + hy) / 2, text=f"<b>{leaf}</b>", showarrow=False,
                            font=dict(size=14, color="#111111"), bgcolor="rgba(255, 255, 255, 0.75)",
@@ -450,6 +455,7 @@ def _partition_trajectories(fig: go.Figure, data: RunData, names: Sequence[str],
                             max_trajectories: int) -> None:
     """The trajectories over the partition: one grey trace for all, then the highlighted and best ones."""
     fx, fy = (data.require_tree().feature_names.index(n) for n in names)
+    sx, sy = (escape.plotly(n) for n in names)
     best = int(data.traj_ids[int(np.argmax(data.predicted_returns()))]) if data.traj_ids.size else None
     segs = []
     for tid in data.traj_ids[:max_trajectories]:
@@ -461,8 +467,8 @@ def _partition_trajectories(fig: go.Figure, data: RunData, names: Sequence[str],
             x=x, y=y, mode="lines+markers", line=dict(color="rgba(40, 40, 40, 0.35)", width=1),
             marker=dict(size=3, color="rgba(40, 40, 40, 0.5)"), name="trajectories",
             customdata=np.stack([tid, t], axis=1),
-            hovertemplate=(f"trajectory %{{customdata[0]}}, t = %{{customdata[1]}}<br>{names[0]} = %{{x:.4g}}"
-                           f"<br>{names[1]} = %{{y:.4g}}<extra></extra>"),
+            hovertemplate=(f"trajectory %{{customdata[0]}}, t = %{{customdata[1]}}<br>{sx} = %{{x:.4g}}"
+                           f"<br>{sy} = %{{y:.4g}}<extra></extra>"),
         ))
     specials = [(int(h), dict(color="black", width=2.2), f"trajectory {int(h)}") for h in highlight]
     if best is not None:
@@ -471,7 +477,7 @@ def _partition_trajectories(fig: go.Figure, data: RunData, names: Sequence[str],
         rows = data.rows_of(tid)
         fig.add_trace(go.Scatter(x=data.X[rows, fx], y=data.X[rows, fy], mode="lines+markers", line=line,
                                  marker=dict(size=4, color="black"), name=label,
-                                 hovertemplate=f"{label}<br>{names[0]} = %{{x:.4g}}<br>{names[1]} = %{{y:.4g}}"
+                                 hovertemplate=f"{label}<br>{sx} = %{{x:.4g}}<br>{sy} = %{{y:.4g}}"
                                                "<extra></extra>"))
 
 

@@ -19,7 +19,6 @@ Sections 3, 4, 6 and 7 are about one run's tree: the first run given that has on
 
 from __future__ import annotations
 
-import html
 import json
 import time
 from pathlib import Path
@@ -30,6 +29,7 @@ import plotly.graph_objects as go
 import plotly.io as pio
 from plotly.offline import get_plotlyjs
 
+from jetx import escape
 from jetx.errors import JetxError
 from jetx.trainer.reward.tree import RewardTree
 from jetx.viz.colors import RewardScale, format_number, leaves_text, reward_text
@@ -107,20 +107,26 @@ def _kv_table(rows: Sequence[tuple[str, Any]]) -> str:
             text = format_number(value, 4)
         else:
             text = str(value)
-        cells.append(f"<tr><th>{html.escape(str(key))}</th><td><code>{html.escape(text)}</code></td></tr>")
+        cells.append(f"<tr><th>{escape.html_text(str(key))}</th><td><code>{escape.html_text(text)}</code></td></tr>")
     return '<table class="kv">' + "".join(cells) + "</table>"
 
 
 def _section(sid: str, title: str, body: str) -> str:
-    return f'<section id="{sid}"><h2>{html.escape(title)}</h2>\n{body}\n</section>'
+    return f'<section id="{sid}"><h2>{escape.html_text(title)}</h2>\n{body}\n</section>'
 
 
 def _note(text: str) -> str:
-    return f'<p class="note">{html.escape(text)}</p>'
+    return f'<p class="note">{escape.html_text(text)}</p>'
 
 
-def _caption(text: str) -> str:
-    return f'<p class="caption">{text}</p>'
+def _caption(markup: str) -> str:
+    """A caption paragraph of `markup` (HTML: names in it already escaped)."""
+    return f'<p class="caption">{markup}</p>'
+
+
+def _code(name: str) -> str:
+    """A name from the store (a feature, a run) as inline code."""
+    return f"<code>{escape.html_text(name)}</code>"
 
 
 def default_partition_features(data: RunData) -> list[str]:
@@ -152,16 +158,16 @@ def _story_html(run: RunData, traj_id: int, tree: RewardTree, explain_source: An
     scale = RewardScale.of_tree(tree)
     lines = []
     for pl in st["program"]:
-        text = html.escape("  " * int(pl["depth"]) + pl["text"])
+        text = escape.html_text("  " * int(pl["depth"]) + pl["text"])
         if pl["kind"] == "leaf" and pl.get("segment") is not None:
             reward = st["segments"][pl["segment"]]["reward"]
-            text = (f'{html.escape("  " * int(pl["depth"]))}<span class="leafline" style="background:'
-                    f'{scale.css(reward, 0.35)}">{html.escape(pl["text"])}</span>')
+            text = (f'{escape.html_text("  " * int(pl["depth"]))}<span class="leafline" style="background:'
+                    f'{scale.css(reward, 0.35)}">{escape.html_text(pl["text"])}</span>')
         lines.append(text)
     ret = f"return {reward_text(st['predicted_return'])}"
     if st.get("oracle_return") is not None:
         ret += f" (oracle {reward_text(st['oracle_return'])})"
-    lines.append(html.escape(ret))
+    lines.append(escape.html_text(ret))
     head = (f"trajectory {st['traj']}, {st['length']} steps: predicted return "
             f"{reward_text(st['predicted_return'])}")
     if st.get("oracle_return") is not None:
@@ -172,7 +178,7 @@ def _story_html(run: RunData, traj_id: int, tree: RewardTree, explain_source: An
     fig = _figure_html(reward_timeline(run, traj_id), f"story-plot-{traj_id}")
     visited = ", ".join(map(str, st["leaves_visited"]))
     return (f'<div class="story" id="story-{traj_id}"><h3>Trajectory {traj_id}</h3>'
-            f'{_caption(html.escape(head) + " &middot; leaves visited: " + visited)}'
+            f'{_caption(escape.html_text(head) + " &middot; leaves visited: " + visited)}'
             f'{fig}<pre class="program">' + "\n".join(lines) + f"</pre>{notes}</div>")
 
 
@@ -247,17 +253,17 @@ def build_report(
 
 def _page(heading: str, sections: Sequence[tuple[str, str]], parts: dict[str, str]) -> str:
     """The whole HTML document: header, navigation and the sections in order."""
-    nav = "".join(f'<a href="#{sid}">{html.escape(t)}</a>' for sid, t in sections)
+    nav = "".join(f'<a href="#{sid}">{escape.html_text(t)}</a>' for sid, t in sections)
     body = "\n".join(_section(sid, t, parts[sid]) for sid, t in sections)
     return (
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
-        f"<title>{html.escape(heading)}</title>"
+        f"<title>{escape.html_text(heading)}</title>"
         "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">"
         f"<style>{REPORT_CSS}</style>"
         # plotly.js, embedded once for all figures: the file needs no network
         f"<script type=\"text/javascript\">{get_plotlyjs()}</script></head><body>"
-        f"<header><h1>{html.escape(heading)}</h1><p>generated {time.strftime('%Y-%m-%d %H:%M')} by jetx "
-        f"{html.escape(_jetx_version())}</p></header><nav>{nav}</nav><main>{body}</main></body></html>\n"
+        f"<header><h1>{escape.html_text(heading)}</h1><p>generated {time.strftime('%Y-%m-%d %H:%M')} by jetx "
+        f"{escape.html_text(_jetx_version())}</p></header><nav>{nav}</nav><main>{body}</main></body></html>\n"
     )
 
 
@@ -303,7 +309,7 @@ def _tree_parts(detail: RunData, features: str | Sequence[str] | None, traj_ids:
         "tree": _tree_section(detail, names),
         "rewards": _caption(_rewards_caption(tree)) + _figure_html(reward_scatter(detail), "plot-rewards"),
         "partition": (
-            _caption(f"The subtree on <code>{names[0]}</code> and <code>{names[1]}</code> as regions of the "
+            _caption(f"The subtree on {_code(names[0])} and {_code(names[1])} as regions of the "
                      f"plane, coloured by reward on the tree's scale{linear} and numbered as in the subtree "
                      "diagram; regions that split further on other features show their time-weighted reward. "
                      "Grey: every stored trajectory; dashed: the highest predicted return.")
@@ -332,7 +338,7 @@ def _overview(datas: list[RunData], detail: RunData | None) -> str:
         last = d.metrics[-1] if d.metrics else {}
         orr = last.get("orr")
         rows.append(
-            "<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in (
+            "<tr>" + "".join(f"<td>{escape.html_text(str(c))}</td>" for c in (
                 d.name, d.group, d.status, d.traj_ids.size, d.n_preferences, d.n_updates,
                 d.tree.n_leaves if d.tree is not None else "-",
                 format_number(orr, 3) if isinstance(orr, (int, float)) else "-",
@@ -344,7 +350,7 @@ def _overview(datas: list[RunData], detail: RunData | None) -> str:
     if detail is not None:
         up = detail.update
         text += _caption(
-            f"Tree sections show <b>{html.escape(detail.name)}</b>, update {up.number} of {detail.n_updates}"
+            f"Tree sections show <b>{escape.html_text(detail.name)}</b>, update {up.number} of {detail.n_updates}"
             + (f" (episode {up.episode})" if up.episode is not None else "")
             + (f"; learning curves pool all {len(datas)} runs." if len(datas) > 1 else ".")
         )
@@ -366,8 +372,8 @@ def _tree_section(detail: RunData, names: list[str]) -> str:
                  "trajectories of the training data in them, filled red (low) to blue (high) by their (mean) "
                  "reward.")
         + f'<div class="diagram" id="diagram-full">{full}</div>'
-        + _caption(f"Paper Figure 7d: from the root, only the splits on <code>{names[0]}</code> and "
-                   f"<code>{names[1]}</code> are kept; dashed leaves summarise subtrees that split on other "
+        + _caption(f"Paper Figure 7d: from the root, only the splits on {_code(names[0])} and "
+                   f"{_code(names[1])} are kept; dashed leaves summarise subtrees that split on other "
                    "features, with their time-weighted reward.")
         + f'<div class="diagram" id="diagram-subtree">{part}</div>'
     )
@@ -404,12 +410,12 @@ def _config_section(datas: list[RunData], detail: RunData | None) -> str:
                 ("model", up.model_kind), ("episode", up.episode), ("leaves", up.n_leaves),
                 ("0-1 loss", up.loss_01), ("NLL loss", up.loss_nll), ("fit seconds", up.fit_s)) if v is not None]
         # configuration and the versions the run recorded side by side; later runs fold away
-        block = (f'<div class="columns"><div><h3>{html.escape(d.name)}: configuration</h3>{_kv_table(rows)}</div>'
+        block = (f'<div class="columns"><div><h3>{escape.html_text(d.name)}: configuration</h3>{_kv_table(rows)}</div>'
                  f"<div><h3>versions recorded with the run</h3>{_kv_table(sorted(d.versions.items()))}</div>")
         if i == 0:
             block += f"<div><h3>versions making this report</h3>{_kv_table(sorted(versions().items()))}</div>"
         block += "</div>"
-        out.append(block if i == 0 else f"<details><summary>{html.escape(d.name)}</summary>{block}</details>")
+        out.append(block if i == 0 else f"<details><summary>{escape.html_text(d.name)}</summary>{block}</details>")
     return "".join(out)
 
 

@@ -10,7 +10,6 @@ or dot by the output's extension (`jetx tree`).
 
 from __future__ import annotations
 
-import html
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,6 +18,7 @@ from typing import Sequence
 import graphviz
 import numpy as np
 
+from jetx import escape
 from jetx.errors import JetxError
 from jetx.trainer.reward.tree import LeafProvenance, LinearLeaves, RewardTree
 from jetx.viz.colors import (RewardScale, leaf_clip_text, leaf_reward_text, leaves_text, reward_text,
@@ -224,13 +224,13 @@ def tree_graph(
     g.attr("node", fontname="Helvetica", fontsize="11", margin="0.08,0.04")
     g.attr("edge", fontname="Helvetica", fontsize="9", color="#555555", arrowsize="0.6")
     if title:
-        g.attr("graph", label=title, labelloc="t", fontsize="14")
+        g.attr("graph", label=_dot_string(title), labelloc="t", fontsize="14")
     thr_text = _threshold_texts(t)
     for node in t.preorder():
         nid = f"{graph_id}_n{node}"
         if t.feature[node] >= 0:
             name = t.feature_names[t.feature[node]]
-            g.node(nid, label=_rows_label([html.escape(f"{name} < {thr_text[node]}")]), shape="box",
+            g.node(nid, label=_rows_label([escape.html_text(f"{name} < {thr_text[node]}")]), shape="box",
                    style="rounded", color="#333333", id=nid)
             for child, yes in ((int(t.left[node]), True), (int(t.right[node]), False)):
                 g.edge(nid, f"{graph_id}_n{child}", label="yes" if yes else "no", id=f"{graph_id}_e{node}_{child}")
@@ -243,6 +243,12 @@ def tree_graph(
             s.node(f"{graph_id}_legend")
             s.node(f"{graph_id}_n0")
     return g
+
+
+def _dot_string(text: str) -> graphviz.quoting.NoHtml:
+    """A plain (never HTML-like) DOT string attribute showing `text` literally: escaped for DOT, and
+    marked so that graphviz quotes it even when it looks like `<...>`."""
+    return graphviz.nohtml(escape.dot(text))
 
 
 def _threshold_texts(t: RewardTree) -> dict[int, str]:
@@ -272,14 +278,14 @@ def _leaf_node(g: graphviz.Digraph, nid: str, t: RewardTree, sub: Subtree | None
     if collapsed:
         lines.append(f"r = {reward_text(val)}" + (" (time-weighted)" if sub.weighted.get(leaf) else " (mean)"))
         srcs = sub.source_leaves[leaf]
-        lines.append(html.escape(f"{len(srcs)} leaves merged: {_leaf_range_text(srcs)}"))
+        lines.append(escape.html_text(f"{len(srcs)} leaves merged: {_leaf_range_text(srcs)}"))
     else:
-        lines.append(html.escape(f"r = {leaf_reward_text(t, leaf)}"))
+        lines.append(escape.html_text(f"r = {leaf_reward_text(t, leaf)}"))
         clip = leaf_clip_text(t, leaf)
         if clip:
-            lines.append(html.escape(f"({clip})"))
+            lines.append(escape.html_text(f"({clip})"))
         if sub is not None:
-            lines.append(html.escape(_leaf_range_text(sub.source_leaves[leaf])))
+            lines.append(escape.html_text(_leaf_range_text(sub.source_leaves[leaf])))
     counts = _counts_text(t.provenance.get(leaf))
     if counts:
         lines.append(counts)
@@ -288,7 +294,8 @@ def _leaf_node(g: graphviz.Digraph, nid: str, t: RewardTree, sub: Subtree | None
                f"leaf {leaf}: reward {t.leaf_formula(leaf, 6)} ({leaf_clip_text(t, leaf)}), mean {val:.6g}")
     g.node(nid, label=_rows_label(lines, scale.text_colour(val)), shape="box",
            style="filled,dashed" if collapsed else "filled,rounded", fillcolor=fill,
-           color="#222222" if collapsed else fill, penwidth="1.4" if collapsed else "1", id=nid, tooltip=tooltip)
+           color="#222222" if collapsed else fill, penwidth="1.4" if collapsed else "1", id=nid,
+           tooltip=_dot_string(tooltip))
 
 
 def _legend_label(scale: RewardScale, n: int = 9) -> str:
@@ -296,7 +303,7 @@ def _legend_label(scale: RewardScale, n: int = 9) -> str:
     centre (white) and high values under it."""
     values = np.linspace(scale.low, scale.high, n)
     cells = "".join(f'<TD BGCOLOR="{scale.hex(v)}" WIDTH="16" HEIGHT="12"></TD>' for v in values)
-    lo, mid, hi = (html.escape(reward_text(v)) for v in (scale.low, scale.centre, scale.high))
+    lo, mid, hi = (escape.html_text(reward_text(v)) for v in (scale.low, scale.centre, scale.high))
     side = (n - 1) // 2
     return (
         '<<TABLE BORDER="0" CELLBORDER="0" CELLSPACING="0" CELLPADDING="1">'

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from jetx import escape
 from jetx.trainer.reward.tree import RewardTree, format_threshold
 
 
@@ -51,4 +52,5 @@ def export_text(tree: RewardTree, reward_digits: int = 3, show_counts: bool = Tr
         walk(int(tree.right[node]), depth + 1)
 
     walk(0, 0)
-    return "\n".join(lines)
+    # one printable line per node, whatever a feature name holds (newlines, escape sequences)
+    return "\n".join(escape.terminal(line) for line in lines)

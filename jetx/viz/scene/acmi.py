@@ -37,7 +37,7 @@ from typing import Sequence
 
 import numpy as np
 
-from jetx import __version__
+from jetx import __version__, escape
 from jetx.errors import JetxError
 from jetx.viz.scene.geometry import euler_deg, quat_to_matrix
 from jetx.viz.scene.run_view import RunView, TrajView
@@ -111,9 +111,11 @@ def acmi_text(run: RunView, trajs: Sequence[TrajView], ref: Reference = Referenc
         f"0,ReferenceLongitude={_num(ref.lon, 7)}",
         f"0,ReferenceLatitude={_num(ref.lat, 7)}",
         f"0,DataSource=jetx {__version__}",
-        f"0,Title=jetx {run.task} run {run.run_dir.name}: trajectories {', '.join(str(t.id) for t in trajs)}",
-        "0,Comments=Local ENU frame (x east, y north, z up, m) placed at the reference point with a flat-earth "
-        f"mapping; reference ground altitude {_num(ref.alt, 2)} m; leaves from {run.leaf_source}",
+        "0,Title=" + escape.acmi(f"jetx {run.task} run {run.run_dir.name}: trajectories "
+                                 f"{', '.join(str(t.id) for t in trajs)}"),
+        "0,Comments=" + escape.acmi("Local ENU frame (x east, y north, z up, m) placed at the reference point "
+                                    f"with a flat-earth mapping; reference ground altitude {_num(ref.alt, 2)} m; "
+                                    f"leaves from {run.leaf_source}"),
     ]
     # Collect all samples per time frame, so the file's '#t' frames are in order across trajectories.
     frames: dict[int, list[str]] = {}
@@ -155,8 +157,8 @@ def acmi_text(run: RunView, trajs: Sequence[TrajView], ref: Reference = Referenc
                               if math.isfinite(info.predicted) else "PredictedReward=", f"OracleReward={_num(info.oracle, 4)}"]
                     if info.leaf != prev_leaf:
                         prev_leaf = info.leaf
-                        rule = _escape(info.rule or "(no tree)")
-                        reward = _escape(f"; reward {info.formula}") if info.formula else ""
+                        rule = escape.acmi(info.rule or "(no tree)")
+                        reward = escape.acmi(f"; reward {info.formula}") if info.formula else ""
                         frames.setdefault(int(round(t * 1000)), []).append(
                             f"0,Event=Message|{oid}|leaf {info.leaf}: {rule}{reward}")
                 frames.setdefault(int(round(t * 1000)), []).append(",".join(props))
@@ -256,11 +258,6 @@ def read_acmi(path_or_text: str | Path) -> Acmi:
     if header.get("FileType") != "text/acmi/tacview":
         raise JetxError("not an ACMI text file (first line must be FileType=text/acmi/tacview)")
     return Acmi(header, glob, objects, events)
-
-
-def _escape(text: str) -> str:
-    """ACMI property text: commas and backslashes escaped with a backslash, no line breaks."""
-    return text.replace("\\", "\\\\").replace(",", "\\,").replace("\n", " ")
 
 
 def _split_props(text: str) -> list[str]:

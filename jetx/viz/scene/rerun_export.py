@@ -27,6 +27,7 @@ from typing import Sequence
 
 import numpy as np
 
+from jetx import escape
 from jetx.errors import JetxError
 from jetx.explain.terms import formula_text, slope_features
 from jetx.viz.scene.mesh import jet_mesh
@@ -78,7 +79,8 @@ def log_trajectory(rec: "object", run: RunView, traj: TrajView, rate_hz: float =
     rec.log(f"{base}/paths/rj", rr.LineStrips3D([rdense], colors=[(150, 150, 150)], radii=rr.Radius.ui_points(1.0)),
             static=True)
     step_leaf = np.r_[leaves, leaves[-1:]] if T else np.zeros(1, np.int64)
-    formulas = {int(l): formula_text(run.tree, int(l)) for l in np.unique(step_leaf) if run.tree is not None and l > 0}
+    formulas = {int(l): escape.terminal(formula_text(run.tree, int(l)))  # one label line each
+                for l in np.unique(step_leaf) if run.tree is not None and l > 0}
     labels = [f"t={k} leaf {int(l)}" + (f": reward {formulas[int(l)]}" if int(l) in formulas else "")
               for k, l in enumerate(step_leaf)]
     rec.log(f"{base}/paths/ej_steps", rr.Points3D(traj.states[:, 0:3], colors=leaf_colors(step_leaf),
@@ -112,14 +114,17 @@ def log_trajectory(rec: "object", run: RunView, traj: TrajView, rate_hz: float =
         if run.tree is not None:
             series["reward/predicted"] = traj.predicted
             for name in dict.fromkeys(run.tree.used_features() + slope_features(run.tree)):
-                series[f"features/{name}"] = traj.features[:, run.tree.feature_names.index(name)]
+                # a feature name is one path part, whatever '/' or other characters it holds
+                column = traj.features[:, run.tree.feature_names.index(name)]
+                series[f"features/{escape.rerun_path_part(name)}"] = column
         for path, values in series.items():
             rec.send_columns(f"{base}/{path}", indexes=idx, columns=rr.Scalars.columns(scalars=values))
     text = TrajText(run, traj)
     if text.story is not None:
         for k, seg in enumerate(text.story.segments):
             rec.set_time(TIMELINE, duration=float(seg.t_start))
-            rec.log(f"{base}/program", rr.TextLog("\n".join(text.segment_program(k)), level="INFO"))
+            lines = (escape.terminal(line) for line in text.segment_program(k))
+            rec.log(f"{base}/program", rr.TextLog("\n".join(lines), level="INFO"))
         rec.log(f"{base}/story", rr.TextDocument(text.story.to_markdown(), media_type=rr.MediaType.MARKDOWN),
                 static=True)
         rec.reset_time()
@@ -159,7 +164,8 @@ def write_rrd(run: RunView, traj_ids: Sequence[int], out: str | Path | None = No
     trajs = [run.traj(i) for i in traj_ids]
     if not trajs:
         raise JetxError("replay needs at least one --traj")
-    rec = rr.RecordingStream("jetx", recording_id=f"jetx-{run.run_dir.name}-{'-'.join(map(str, traj_ids))}")
+    rec_id = escape.terminal(f"jetx-{run.run_dir.name}-{'-'.join(map(str, traj_ids))}")
+    rec = rr.RecordingStream("jetx", recording_id=rec_id)
     blueprint = _blueprint([t.id for t in trajs])
     path = None if out is None else Path(out)
     if path is not None:

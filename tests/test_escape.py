@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import html
 import json
+import re
 import subprocess
 import unicodedata
 
@@ -95,3 +96,67 @@ def test_acmi_value_splits_back_into_one_field(name):
     fields.append(cur)
     assert fields == [escape.printable(name)]
     assert "\n" not in value
+
+
+@pytest.mark.parametrize("name", HOSTILE)
+def test_code_span_is_one_literal_span(name):
+    rendered = MarkdownIt("commonmark", {"html": True}).render("x `" + escape.code_span(name) + "` y").strip()
+    if not name.strip():
+        return  # an empty or blank span is not a code span in CommonMark
+    assert rendered.count("<code>") == 1 and rendered.startswith("<p>x <code>") and rendered.endswith("</code> y</p>")
+    inner = rendered[len("<p>x <code>"):-len("</code> y</p>")]
+    assert "<" not in inner and ">" not in inner
+    assert html.unescape(inner) == escape.printable(name).replace("`", "\u02cb").strip(" ")
+
+
+# plotly.js's text rule (src/lib/svg_text_utils.js): split at <...>, known tags become SVG elements, then
+# character references are decoded with this table; templates substitute %{...}; $...$ goes to MathJax.
+_PLOTLY_SPLIT = re.compile(r"(<[^<>]*>)")
+_PLOTLY_ENTITIES = {"mu": "\u03bc", "amp": "&", "lt": "<", "gt": ">", "nbsp": "\u00a0", "times": "\u00d7",
+                    "plusmn": "\u00b1", "deg": "\u00b0"}
+
+
+def _plotly_decode(text: str) -> str:
+    def ref(m: re.Match) -> str:
+        r = m.group(1)
+        if r.startswith("#"):
+            return chr(int(r[2:], 16) if r[1] == "x" else int(r[1:]))
+        return _PLOTLY_ENTITIES.get(r, m.group(0))
+
+    return re.sub(r"&(#\d+|#x[\da-fA-F]+|[a-z]+);", ref, text)
+
+
+@pytest.mark.parametrize("name", HOSTILE + ["%{x} %{customdata[0]} $\\alpha$ <extra>x</extra>"])
+def test_plotly_text_has_no_tags_templates_or_math(name):
+    out = escape.plotly(name)
+    assert len(_PLOTLY_SPLIT.split(out)) == 1  # no tag at all
+    assert "%{" not in out and "$" not in out
+    assert _plotly_decode(out) == escape.printable(name)
+
+
+def _path_parts(path: str) -> int:
+    """How many parts an entity path has: slashes not escaped by a backslash, plus one."""
+    parts, i = 1, 1 if path.startswith("/") else 0
+    while i < len(path):
+        if path[i] == "\\":
+            i += 2
+            continue
+        parts += path[i] == "/"
+        i += 1
+    return parts
+
+
+@pytest.mark.parametrize("name", [n for n in HOSTILE if n] + ["a/b/c", "  spaces  ", "traj/1/../2"])
+def test_rerun_path_part_reads_back_as_one_part(name, tmp_path):
+    rr = pytest.importorskip("rerun")
+    from rerun.chunk import RrdReader
+
+    path = "traj/7/features/" + escape.rerun_path_part(name)
+    rec = rr.RecordingStream("jetx-test")
+    rec.save(str(tmp_path / "a.rrd"))
+    rec.log(path, rr.Scalars(1.0))
+    rec.flush()
+    rec.disconnect()
+    logged = [c.entity_path for c in RrdReader(tmp_path / "a.rrd").stream() if "features" in c.entity_path]
+    assert logged == ["/" + path]  # Rerun parsed the path and wrote it back unchanged
+    assert _path_parts(logged[0]) == 4

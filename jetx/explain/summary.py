@@ -140,9 +140,11 @@ class TreeSummary:
             why = "task unknown" if self.task is None else f"no oracle for task {prose(repr(self.task))}"
             lines.append(f"oracle features: not shown ({why})")
         else:
-            lines.append(f"oracle ({prose(self.task or '')}) uses: {', '.join(quoted(f) for f in self.oracle_features or [])}")
+            used = ", ".join(quoted(f) for f in self.oracle_features or [])
+            lines.append(f"oracle ({prose(self.task or '')}) uses: {used}")
             lines.append(f"  used by both tree and oracle: {_names(agree['both'], quoted)}")
-            lines.append(f"  oracle features the tree never uses (no split, no slope): {_names(agree['oracle_only'], quoted)}")
+            lines.append("  oracle features the tree never uses (no split, no slope): "
+                         f"{_names(agree['oracle_only'], quoted)}")
             lines.append(f"  tree features the oracle does not use (possible causal confusion): "
                          f"{_names(agree['tree_only'], quoted)}")
         if self.correlation is not None:
@@ -164,8 +166,9 @@ class TreeSummary:
         return text_lines(lines).rstrip()
 
     def to_markdown(self) -> str:
-        lines = [f"### Reward tree: {self.n_leaves} leaves, depth {self.depth}", "", f"*{escape.markdown(self.header)}*",
-                 "", "```text", *(escape.code_block(line) for line in self.rules_text.splitlines()), "```", ""]
+        lines = [f"### Reward tree: {self.n_leaves} leaves, depth {self.depth}", "",
+                 f"*{escape.markdown(self.header)}*", "", "```text",
+                 *(escape.code_block(line) for line in self.rules_text.splitlines()), "```", ""]
         body = self._lines(md=True)
         # indented bullets: '  x' -> '  - x', top lines -> '- x' under their heading
         for line in body:

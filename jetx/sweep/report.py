@@ -17,7 +17,7 @@ From a sweep folder, any folder of run folders, or a folder of results files alo
 
 from __future__ import annotations
 
-import html
+import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +31,7 @@ from plotly.colors import qualitative
 from plotly.offline import get_plotlyjs
 from plotly.subplots import make_subplots
 
+from jetx import escape
 from jetx.errors import JetxError
 from jetx.sweep.aggregate import (
     FACTOR_LABELS,
@@ -64,16 +65,22 @@ def _fig_html(fig: go.Figure, div_id: str) -> str:
     return pio.to_html(fig, full_html=False, include_plotlyjs=False, div_id=div_id, config=_CONFIG)
 
 
+def _div_id(prefix: str, name: str, index: int) -> str:
+    """A figure's element id: `prefix-name` for a plain name, else `prefix-index` (plotly writes the id
+    unescaped into an attribute and a script, so a task or setting name never goes there as it is)."""
+    return f"{prefix}-{name}" if re.fullmatch(r"[A-Za-z0-9_.-]+", name) else f"{prefix}-{index}"
+
+
 def _section(sid: str, title: str, body: str) -> str:
-    return f'<section id="{sid}"><h2>{html.escape(title)}</h2>\n{body}\n</section>'
+    return f'<section id="{sid}"><h2>{escape.html_text(title)}</h2>\n{body}\n</section>'
 
 
 def _table(head: list[str], rows: list[list[str]], row_classes: list[str] | None = None, left: int = 1) -> str:
-    th = "".join(f'<th class="{"l" if i < left else ""}">{html.escape(h)}</th>' for i, h in enumerate(head))
+    th = "".join(f'<th class="{"l" if i < left else ""}">{escape.html_text(h)}</th>' for i, h in enumerate(head))
     body = []
     for k, row in enumerate(rows):
         cls = f' class="{row_classes[k]}"' if row_classes and row_classes[k] else ""
-        tds = "".join(f'<td class="{"l" if i < left else ""}">{html.escape(c)}</td>' for i, c in enumerate(row))
+        tds = "".join(f'<td class="{"l" if i < left else ""}">{escape.html_text(c)}</td>' for i, c in enumerate(row))
         body.append(f"<tr{cls}>{tds}</tr>")
     return f'<table class="data"><tr>{th}</tr>{"".join(body)}</table>'
 
@@ -83,16 +90,18 @@ def _overview(data: SweepData) -> str:
     planned = f" of {c['planned']} planned" if c.get("planned") else ""
     parts = [f"<p>{len(data.runs)} runs found{planned}: {c['complete']} finished and evaluated, "
              f"{c['not_evaluated']} finished without evaluation, {c['unfinished']} unfinished, "
-             f"{c['failed']} failed. Tasks: {', '.join(data.tasks())}; models: {', '.join(data.models())}.</p>"]
+             f"{c['failed']} failed. Tasks: {escape.html_text(', '.join(data.tasks()))}; models: "
+             f"{escape.html_text(', '.join(data.models()))}.</p>"]
     if data.description:
-        parts.append(f'<p class="caption">{html.escape(data.description)}</p>')
+        parts.append(f'<p class="caption">{escape.html_text(data.description)}</p>')
     if data.varied:
         base = ", ".join(f"{f} = {format_value(data.base.get(f))}" for f in data.varied)
-        parts.append(f'<p class="caption">Varied settings: {", ".join(data.varied)}; base point: {base}.</p>')
+        parts.append(f'<p class="caption">Varied settings: {escape.html_text(", ".join(data.varied))}; base point: '
+                     f'{escape.html_text(base)}.</p>')
     if data.commit is not None:
-        parts.append(f'<p class="caption">Results files of commit {html.escape(data.commit)}.</p>')
+        parts.append(f'<p class="caption">Results files of commit {escape.html_text(data.commit)}.</p>')
     if data.skipped_dirs:
-        parts.append('<p class="note">Left out: ' + html.escape("; ".join(data.skipped_dirs[:8])) +
+        parts.append('<p class="note">Left out: ' + escape.html_text("; ".join(data.skipped_dirs[:8])) +
                      (f" and {len(data.skipped_dirs) - 8} more" if len(data.skipped_dirs) > 8 else "") + "</p>")
     if c["complete"] < len(data.runs):
         parts.append('<p class="note">Unfinished, unevaluated and failed runs are left out of every '
@@ -172,8 +181,9 @@ def curves_figure(data: SweepData, task: str, window: int) -> go.Figure | None:
     fig = learning_curves(runs, window=window)
     what = ""
     if data.varied:
-        what = "per grid cell; " if data.is_grid else f"per value of {data.varied[0]}; "
-    fig.update_layout(title=dict(text=f"{task.capitalize()}: learning curves ({len(runs)} runs; {what}median "
+        what = "per grid cell; " if data.is_grid else f"per value of {escape.plotly(data.varied[0])}; "
+    shown = escape.plotly(task.capitalize())
+    fig.update_layout(title=dict(text=f"{shown}: learning curves ({len(runs)} runs; {what}median "
                                       f"and IQR over repeats, window {window})"))
     return fig
 
@@ -183,14 +193,14 @@ def _figures(data: SweepData, figure: Callable[[str], go.Figure | None], div: st
     """Each task's figure under `caption` (div ids ``DIV-TASK``); a task whose figure cannot be drawn says
     why, one without one is left out, and `empty` stands where no task has one."""
     out = []
-    for task in data.tasks():
+    for k, task in enumerate(data.tasks()):
         try:
             fig = figure(task)
         except JetxError as exc:
-            out.append(f'<p class="note">{html.escape(task)}: {html.escape(str(exc))}</p>')
+            out.append(f'<p class="note">{escape.html_text(task)}: {escape.html_text(str(exc))}</p>')
             continue
         if fig is not None:
-            out.append(_fig_html(fig, f"{div}-{task}"))
+            out.append(_fig_html(fig, _div_id(div, task, k)))
     if not out:
         return f'<p class="note">{empty}</p>'
     return f'<p class="caption">{caption}</p>' + "\n".join(out)
@@ -230,7 +240,8 @@ def trajectory_figure(data: SweepData, task: str) -> go.Figure | None:
     if not best:
         return None
     feats = list(best[0].evaluation["series_features"])  # type: ignore[index]
-    titles = [f"{MODEL_LABELS.get(r.model, r.model)} (seed {r.seed}, ORR {paper_number(r.orr)})" for r in best]
+    titles = [f"{escape.plotly(MODEL_LABELS.get(r.model, r.model))} (seed {r.seed}, ORR {paper_number(r.orr)})"
+              for r in best]
     fig = make_subplots(rows=len(feats), cols=len(best), shared_xaxes=True, column_titles=titles,
                         horizontal_spacing=0.04, vertical_spacing=0.05)
     n_bins = 11
@@ -260,14 +271,15 @@ def trajectory_figure(data: SweepData, task: str) -> go.Figure | None:
                                          line=dict(color="black", width=2, dash="dash"), legendgroup="best",
                                          showlegend=row == 1 and col == 1), row=row, col=col)
             if col == 1:
-                fig.update_yaxes(title_text=name, row=row, col=col)
+                fig.update_yaxes(title_text=escape.plotly(name), row=row, col=col)
         fig.update_xaxes(title_text="timestep", row=len(feats), col=col)
     fig.add_trace(go.Scatter(x=[None], y=[None], mode="markers", showlegend=False, hoverinfo="skip",
                              marker=dict(colorscale=REGRET_COLORSCALE, cmin=0, cmax=1, color=[0.5],
                                          colorbar=dict(title=dict(text="rollout<br>ORR", side="right"),
                                                        thickness=12, len=0.6))), row=1, col=1)
     n = len(best[0].evaluation["series_model"])  # type: ignore[index]
-    fig.update_layout(title=dict(text=f"{task.capitalize()}: {n} evaluation rollouts of each model's best repeat "
+    shown = escape.plotly(task.capitalize())
+    fig.update_layout(title=dict(text=f"{shown}: {n} evaluation rollouts of each model's best repeat "
                                       "by ORR, coloured by each rollout's ORR", x=0.01),
                       height=200 * len(feats) + 140, template="plotly_white", margin=dict(l=70, r=30, t=90, b=50),
                       legend=dict(orientation="h", y=-0.12, x=0.0))
@@ -287,8 +299,9 @@ def sensitivity_figure(data: SweepData, factor: str, points: list[SensitivityPoi
     """Figure 6 for one setting: ORR (top) and rank correlation (bottom) per task, and the NN-tree gap."""
     tasks = data.tasks()
     values = factor_values(data, factor)
-    labels = [(f"<b>{format_value(v)}</b>" if same_value(v, data.base.get(factor)) else format_value(v)) for v in values]
-    titles = [t.capitalize() for t in tasks] + ["NN - tree (mean over tasks)"]
+    labels = [(f"<b>{escape.plotly(format_value(v))}</b>" if same_value(v, data.base.get(factor))
+               else escape.plotly(format_value(v))) for v in values]
+    titles = [escape.plotly(t.capitalize()) for t in tasks] + ["NN - tree (mean over tasks)"]
     fig = make_subplots(rows=2, cols=len(tasks) + 1, subplot_titles=titles, shared_xaxes=True,
                         horizontal_spacing=0.05, vertical_spacing=0.1)
     models = [m for m in data.models() if any(p.model == m for p in points if p.factor == factor)]
@@ -310,10 +323,11 @@ def sensitivity_figure(data: SweepData, factor: str, points: list[SensitivityPoi
                     continue
                 colour = _PALETTE[data.models().index(model) % len(_PALETTE)]
                 fig.add_trace(go.Scatter(
-                    x=xs, y=ys, mode="lines+markers", name=MODEL_LABELS.get(model, model), legendgroup=model,
+                    x=xs, y=ys, mode="lines+markers", name=escape.plotly(MODEL_LABELS.get(model, model)),
+                    legendgroup=escape.plotly(model),
                     showlegend=(row == 1 and col == 1), line=dict(color=colour, width=2),
                     error_y=dict(type="data", symmetric=False, array=hi, arrayminus=lo, thickness=1.2, width=3),
-                    hovertemplate=f"{task} {model}<br>%{{y:.3f}}<extra></extra>"), row=row, col=col)
+                    hovertemplate=f"{escape.plotly(f'{task} {model}')}<br>%{{y:.3f}}<extra></extra>"), row=row, col=col)
         gap_x, gap_y = [], []
         for i, v in enumerate(values):
             g = next((q for q in gaps if q.factor == factor and same_value(q.value, v)), None)
@@ -329,12 +343,12 @@ def sensitivity_figure(data: SweepData, factor: str, points: list[SensitivityPoi
         fig.add_hline(y=0.0, line=dict(color="#aaaaaa", width=1), row=row, col=gcol)
     for col in range(1, len(tasks) + 2):
         fig.update_xaxes(tickvals=list(range(len(values))), ticktext=labels, range=[-0.5, len(values) - 0.5],
-                         row=2, col=col, title_text=factor)
+                         row=2, col=col, title_text=escape.plotly(factor))
         fig.update_xaxes(tickvals=list(range(len(values))), ticktext=labels, range=[-0.5, len(values) - 0.5],
                          row=1, col=col)
     fig.update_yaxes(title_text="ORR (lower is better)", row=1, col=1)
     fig.update_yaxes(title_text="rank correlation", row=2, col=1)
-    fig.update_layout(title=dict(text=f"Sensitivity to {FACTOR_LABELS.get(factor, factor)}", x=0.01),
+    fig.update_layout(title=dict(text=f"Sensitivity to {escape.plotly(FACTOR_LABELS.get(factor, factor))}", x=0.01),
                       height=520, template="plotly_white", margin=dict(l=60, r=20, t=80, b=60),
                       legend=dict(orientation="h", y=-0.18, x=0.0))
     return fig
@@ -347,7 +361,8 @@ def _sensitivity(data: SweepData) -> str:
     cap = ("Figure 6: median and interquartile range over repeats of the final ORR and rank correlation "
            "against each varied setting, every other setting at base (bold label). Right: NN median minus "
            "tree median, averaged over the tasks that have both.")
-    figs = [_fig_html(sensitivity_figure(data, f, points, gaps), f"sens-{f}") for f in data.varied]
+    figs = [_fig_html(sensitivity_figure(data, f, points, gaps), _div_id("sens", f, k))
+            for k, f in enumerate(data.varied)]
     return f'<p class="caption">{cap}</p>' + "\n".join(figs)
 
 
@@ -389,9 +404,9 @@ def build_sweep_report(data: SweepData, out: str | Path, window: int | None = No
         _section("runs", "Runs", _runs_table(data)),
     ])
     stamp = time.strftime("%Y-%m-%d %H:%M")
-    page = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>jetx sweep {html.escape(data.name)}</title>"
+    page = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>jetx sweep {escape.html_text(data.name)}</title>"
             f"<style>{REPORT_CSS}</style><script type='text/javascript'>{get_plotlyjs()}</script></head><body>"
-            f"<header><h1>jetx sweep: {html.escape(data.name)}</h1><p>{html.escape(str(data.folder))}, "
+            f"<header><h1>jetx sweep: {escape.html_text(data.name)}</h1><p>{escape.html_text(str(data.folder))}, "
             f"{stamp}</p></header><main>{body}</main></body></html>")
     try:
         out.write_text(page, encoding="utf-8")

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import html
 import math
 from pathlib import Path
 
+from jetx import escape
 from jetx.explain.experts import compare_experts, percent
 from jetx.trainer.loop.store import RunStore
 
@@ -17,7 +17,7 @@ def experts_html(run: str | Path) -> str | None:
     if len(names) < 2:
         return None
     rep = compare_experts(run)
-    esc = html.escape
+    esc = escape.html_text
     parts = ["<p class=\"caption\">Each annotator of this run as an expert with their own reward tree (fitted on "
              "their answers alone): agreement with each other, each tree's agreement with everyone's answers, "
              "self-contradictions, and Bradley-Terry temperature against their own tree (see "

@@ -233,7 +233,7 @@ def test_story_text_json_and_markdown_agree(src):
     assert [p["text"] for p in d["program"]] == [ln.strip() for ln in st.to_text().splitlines()[2:2 + len(d["program"])]]
     md = st.to_markdown()
     assert "```text\n" + "\n".join("  " * p["depth"] + p["text"] for p in d["program"]) in md
-    assert "| t=2-4 | 5 | alt >= 50 and dist >= 73 and speed >= 10 | +0.50 | +1.50 | -224.00 |" in md
+    assert "| t=2-4 | 5 | `alt >= 50 and dist >= 73 and speed >= 10` | +0.50 | +1.50 | -224.00 |" in md
 
 
 def test_story_without_oracle_and_outside_training(src):

@@ -114,7 +114,6 @@ def log_trajectory(rec: "object", run: RunView, traj: TrajView, rate_hz: float =
         if run.tree is not None:
             series["reward/predicted"] = traj.predicted
             for name in dict.fromkeys(run.tree.used_features() + slope_features(run.tree)):
-                # a feature name is one path part, whatever '/' or other characters it holds
                 column = traj.features[:, run.tree.feature_names.index(name)]
                 series[f"features/{escape.rerun_path_part(name)}"] = column
         for path, values in series.items():
@@ -123,8 +122,8 @@ def log_trajectory(rec: "object", run: RunView, traj: TrajView, rate_hz: float =
     if text.story is not None:
         for k, seg in enumerate(text.story.segments):
             rec.set_time(TIMELINE, duration=float(seg.t_start))
-            lines = (escape.terminal(line) for line in text.segment_program(k))
-            rec.log(f"{base}/program", rr.TextLog("\n".join(lines), level="INFO"))
+            program = "\n".join(map(escape.terminal, text.segment_program(k)))  # one line per program line
+            rec.log(f"{base}/program", rr.TextLog(program, level="INFO"))
         rec.log(f"{base}/story", rr.TextDocument(text.story.to_markdown(), media_type=rr.MediaType.MARKDOWN),
                 static=True)
         rec.reset_time()

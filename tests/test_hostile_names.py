@@ -352,3 +352,15 @@ def test_run_folder_with_undecodable_bytes_is_shown(tmp_path: Path) -> None:
     run = make_run(tmp_path / os.fsdecode(b"run-\xff\xfe"), seed=2, n_traj=6, T=8)
     page = Path(build_report(run, tmp_path / "r.html", traj=[1], features="dist,alt")).read_text("utf-8")
     assert "run-\\udcff\\udcfe" in page
+
+
+def test_a_name_over_dots_label_limit_is_one_error(tmp_path: Path, capfd: pytest.CaptureFixture) -> None:
+    from jetx.errors import JetxError
+    from jetx.viz.trees import render_tree
+
+    tree = RewardTree(["x" * 16384, "b"], [0, -1, -1], [1.0, float("nan"), float("nan")], [1, -1, -1],
+                      [2, -1, -1], [0.0, 1.0, 2.0])
+    with pytest.raises(JetxError, match="dot failed to render the tree: Error: .*16384"):
+        render_tree(tree, tmp_path / "t.svg")
+    assert capfd.readouterr().err == ""  # dot's own messages are in the error, not on stderr
+    assert not (tmp_path / "t.svg").exists()

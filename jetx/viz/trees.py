@@ -352,12 +352,14 @@ def pipe(graph: graphviz.Digraph, fmt: str) -> bytes:
     """Render `graph` with `dot` to `fmt` bytes; JetxError when dot is missing or fails."""
     require_dot()
     try:
-        return graph.pipe(format=fmt)
+        return graph.pipe(format=fmt, quiet=True)  # dot's messages go into the error below, not to stderr
     except graphviz.ExecutableNotFound:
         raise JetxError(DOT_INSTALL_HINT) from None
     except graphviz.CalledProcessError as exc:
         err = (exc.stderr or b"").decode(errors="replace").strip().splitlines()
-        raise JetxError(f"dot failed to render the tree: {err[-1] if err else exc}") from None
+        # dot's 'Error:' line says what failed (e.g. a label over its 16384-character limit)
+        line = next((ln for ln in err if ln.startswith("Error:")), err[-1] if err else str(exc))
+        raise JetxError(f"dot failed to render the tree: {line}") from None
 
 
 def svg_text(graph: graphviz.Digraph) -> str:

@@ -4,9 +4,9 @@ A linear leaf (jetx's recipe, `jetx.trainer.reward.tree.LinearLeaves`) gives
 ``reward = value + sum_j slope_j * (clip(x[f_j], low_j, high_j) - centre_j)``. Each term is monotone in
 its clipped feature, flat outside [low_j, high_j]: so over an interval of the feature its extremes lie at
 the interval's ends after clipping, and a counterfactual can only gain along a slope up to the clip end.
-This module lists the terms with the feature's unit (jetx's feature set, `docs/features.md`: lengths in
-the oracle length unit u = `LENGTH_UNIT_M` metres) and writes them for people; `verify`, `leaf`, `story`,
-`compare`, `summary`, `counterfactual` and the viewers all read leaves through it.
+The terms themselves, with the feature's unit, are `jetx.trainer.reward.slopes` (the text export prints
+them too); this module evaluates and writes them for people, and `verify`, `leaf`, `story`, `compare`,
+`summary`, `counterfactual` and the viewers read leaves through it.
 """
 
 from __future__ import annotations
@@ -16,54 +16,9 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from jetx.trainer.reward.tree import RewardTree, format_threshold
-
-
-@dataclass(frozen=True)
-class SlopeTerm:
-    """One slope of a linear leaf: ``slope * (clip(x[index], low, high) - centre)``.
-
-    `slope` is in reward per unit of the feature (`unit`, '' when the feature set is not jetx's).
-    """
-
-    feature: str
-    index: int  # column of the feature in the tree's inputs
-    slope: float
-    centre: float
-    low: float
-    high: float
-    unit: str = ""
-
-    def value(self, x: Any) -> Any:
-        """The term's reward at feature value(s) x."""
-        return self.slope * (np.clip(x, self.low, self.high) - self.centre)
-
-    @property
-    def span(self) -> float:
-        """How much the term can change the reward across its clip range (>= 0)."""
-        return abs(self.slope) * (self.high - self.low)
-
-    def clip_text(self) -> str:
-        """'dist 20..80 u' : the range the feature is clipped to, in its unit."""
-        unit = f" {self.unit}" if self.unit else ""
-        return f"{self.feature} {format_threshold(self.low)}..{format_threshold(self.high)}{unit}"
-
-    def slope_text(self, digits: int = 3) -> str:
-        """'-0.03 per u of dist' : the slope with its unit."""
-        per = f"per {self.unit} of " if self.unit else "per unit of "
-        return f"{self.slope:+.{digits}g} {per}{self.feature}"
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"feature": self.feature, "slope": self.slope, "centre": self.centre, "low": self.low,
-                "high": self.high, "unit": self.unit, "span": self.span, "text": self.slope_text(),
-                "clip": self.clip_text()}
-
-
-def feature_units(names: Sequence[str]) -> dict[str, str]:
-    """Unit of each feature when `names` is jetx's own feature set (else {}: units unknown)."""
-    from jetx.trainer.flight.features import FEATURE_NAMES, FEATURE_UNITS
-
-    return dict(FEATURE_UNITS) if list(names) == list(FEATURE_NAMES) else {}
+from jetx.trainer.flight.features import feature_units
+from jetx.trainer.reward.slopes import SlopeTerm, slope_terms
+from jetx.trainer.reward.tree import RewardTree
 
 
 def metres_per_unit(names: Sequence[str]) -> dict[str, float]:
@@ -71,20 +26,6 @@ def metres_per_unit(names: Sequence[str]) -> dict[str, float]:
     from jetx.trainer.flight.units import LENGTH_UNIT_M
 
     return {n: LENGTH_UNIT_M for n, unit in feature_units(names).items() if unit == "u"}
-
-
-def slope_terms(tree: RewardTree, leaf: int, units: dict[str, str] | None = None) -> list[SlopeTerm]:
-    """The non-zero slope terms of leaf number `leaf` ([] for a constant leaf), in slot order."""
-    node = tree.leaf_node(leaf)
-    lin = tree.linear
-    units = feature_units(tree.feature_names) if units is None else units
-    out = []
-    for j in np.flatnonzero((lin.feature[node] >= 0) & (lin.slope[node] != 0)):
-        index = int(lin.feature[node, j])
-        name = tree.feature_names[index]
-        out.append(SlopeTerm(name, index, float(lin.slope[node, j]), float(lin.centre[node, j]),
-                             float(lin.low[node, j]), float(lin.high[node, j]), units.get(name, "")))
-    return out
 
 
 def slope_features(tree: RewardTree) -> list[str]:

@@ -70,6 +70,7 @@ from __future__ import annotations
 
 import math
 import sys
+from typing import Sequence
 
 import numpy as np
 
@@ -145,6 +146,12 @@ FEATURE_UNITS: dict[str, str] = {
         strict=True,
     )
 }
+
+
+def feature_units(names: Sequence[str]) -> dict[str, str]:
+    """Unit of each feature (`FEATURE_UNITS`) when `names` is jetx's own feature set, in order; {} otherwise
+    (a tree fitted on other columns, e.g. from a CSV, whose units jetx cannot know)."""
+    return dict(FEATURE_UNITS) if list(names) == list(FEATURE_NAMES) else {}
 
 _TWO_PI = 2.0 * math.pi
 _TINY = 1e-30  # added under square roots: finite values and gradients at zero length (float32-safe)
@@ -595,4 +602,4 @@ def feature_index(names: list[str] | tuple[str, ...]) -> list[int]:
 
 
 __all__ = ["FEATURE_NAMES", "FEATURE_INDEX", "FEATURE_UNITS", "N_FEATURES", "attitude", "features", "feature_index",
-           "trajectory_features"]
+           "feature_units", "trajectory_features"]

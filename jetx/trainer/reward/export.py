@@ -1,18 +1,23 @@
-"""Plain-text export of a reward tree: indented rules, one line per node (reads `RewardTree` only)."""
+"""Plain-text export of a reward tree: indented rules, one line per node and, under a linear leaf, one line
+per slope in its feature's unit (reads `RewardTree` only)."""
 
 from __future__ import annotations
 
+from jetx.trainer.reward.slopes import slope_terms
 from jetx.trainer.reward.tree import RewardTree, format_threshold
 
 
 def leaf_text(tree: RewardTree, leaf: int, digits: int = 3) -> str:
-    """A leaf's reward in one line: '+2.100', or for a linear leaf '= 2.1 - 0.03 x dist (dist 20..80)'
-    (the ranges the features are clipped to in parentheses)."""
-    clips = tree.leaf_clips(leaf)
-    if not clips:
-        return tree.leaf_formula(leaf, digits)
-    ranges = ", ".join(f"{name} {format_threshold(lo)}..{format_threshold(hi)}" for name, lo, hi in clips)
-    return f"= {tree.leaf_formula(leaf, digits)} ({ranges})"
+    """A leaf's reward in one line: '+2.100', or for a linear leaf '= 2.1 - 0.03 x dist' (the features
+    clipped as `slope_lines` says)."""
+    formula = tree.leaf_formula(leaf, digits)
+    return f"= {formula}" if tree.is_linear(leaf) else formula
+
+
+def slope_lines(tree: RewardTree, leaf: int, digits: int = 3) -> list[str]:
+    """One line per slope of a linear leaf, in the feature's unit with its clip range
+    ('dist: -0.03 per u, clipped to 20..80 u'); [] for a constant leaf."""
+    return [term.unit_text(digits) for term in slope_terms(tree, leaf)]
 
 
 def export_text(tree: RewardTree, reward_digits: int = 3, show_counts: bool = True) -> str:
@@ -21,12 +26,12 @@ def export_text(tree: RewardTree, reward_digits: int = 3, show_counts: bool = Tr
         alt < 50
         |   leaf 1: reward -9.41  (30 steps, 4 trajectories)
         alt >= 50
-        |   dist < 43.3
-        ...
+        |   leaf 2: reward = 6.5 - 0.1 x dist
+        |       dist: -0.1 per u, clipped to 43.3..80 u
 
     Args:
         tree: the tree to print.
-        reward_digits: decimals of leaf rewards.
+        reward_digits: decimals of constant leaf rewards, significant digits of a linear leaf's numbers.
         show_counts: add the training timestep and trajectory counts of each leaf when known.
     """
     lines: list[str] = []
@@ -38,6 +43,7 @@ def export_text(tree: RewardTree, reward_digits: int = 3, show_counts: bool = Tr
         if show_counts and prov is not None:
             text += f"  ({prov.total_steps} steps, {len(prov.traj)} trajectories)"
         lines.append(text)
+        lines.extend(f"{'|   ' * depth}    {line}" for line in slope_lines(tree, leaf, reward_digits))
 
     def walk(node: int, depth: int) -> None:
         if tree.feature[node] < 0:

@@ -123,7 +123,7 @@ def test_linear_leaves_predict_clip_and_round_trip():
     assert tree.leaf_formula(2) == "-32 + 0.5 x alt + 0.2 x dist"
     assert tree.leaf_clips(3) == [("dist", 43.3, 80.0)] and tree.leaf_clips(1) == []
     assert tree.leaf_reward_range(3) == pytest.approx((-1.5, 2.17))
-    assert "leaf 3: reward = 6.5 - 0.1 x dist (dist 43.3..80)" in export_text(tree)
+    assert "|   |   leaf 3: reward = 6.5 - 0.1 x dist\n|   |       dist: -0.1 per unit, clipped to 43.3..80" in export_text(tree)
     text = tree.to_json()
     assert json.loads(text)["linear"]["feature"] == [[-1, -1], [-1, -1], [-1, -1], [1, 0], [0, -1]]
     again = RewardTree.from_json(text)

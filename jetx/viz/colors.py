@@ -3,6 +3,8 @@
 * The diverging reward scale (`RewardScale`) shared by tree diagrams and plots: one scale maps a leaf
   reward to a colour so that a leaf looks the same in the Graphviz diagram, the partition plot and the
   predicted-vs-oracle plot of one report: red is low reward, blue is high.
+* The same scale for arrays of step rewards (`RewardScale.rgb_array`): the 3D viewer's colouring by each
+  step's predicted reward, which shows a linear leaf's slope along a path.
 * One fixed colour per leaf number (`leaf_color`) for the 3D views: the web viewer, the labelling app,
   the Rerun recording and their legends. It depends on the leaf number only, so it does not change when
   a filter hides some trajectories.
@@ -14,10 +16,11 @@ from __future__ import annotations
 import colorsys
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any, Iterable, Sequence
 
 import numpy as np
-from plotly.colors import sample_colorscale
+from plotly.colors import get_colorscale, sample_colorscale
 
 # Red (low) to blue (high) through near-white, as in the paper's figures.
 REWARD_COLORSCALE = "RdBu"
@@ -79,9 +82,25 @@ class RewardScale:
         t = 0.5 + 0.5 * (float(value) - self.centre) / self.half_width
         return min(1.0, max(0.0, t))
 
+    def positions(self, values: np.ndarray) -> np.ndarray:
+        """`position` of each value of an array (NaN stays NaN)."""
+        values = np.asarray(values, dtype=np.float64)
+        return np.clip(0.5 + 0.5 * (values - self.centre) / self.half_width, 0.0, 1.0)
+
     def rgb(self, value: float) -> tuple[int, int, int]:
         """The colour of `value` as 0..255 integers."""
         return _parse_rgb(sample_colorscale(REWARD_COLORSCALE, [self.position(value)])[0])
+
+    def rgb_array(self, values: np.ndarray) -> np.ndarray:
+        """uint8 RGB [..., 3] of an array of rewards, the colours `rgb` gives one at a time (the scale's
+        stops interpolated at once: the viewer colours thousands of path segments); NaN is grey."""
+        values = np.asarray(values, dtype=np.float64)
+        t = np.nan_to_num(self.positions(values), nan=0.5)
+        stops, colours = _reward_stops()
+        rgb = np.stack([np.interp(t, stops, colours[:, k]) for k in range(3)], axis=-1)
+        out = np.rint(rgb).astype(np.uint8)
+        out[~np.isfinite(values)] = UNKNOWN_LEAF_RGB
+        return out
 
     def hex(self, value: float) -> str:
         """The colour of `value` as '#rrggbb' (what Graphviz wants)."""
@@ -126,6 +145,16 @@ class RewardScale:
         ticks = self.ticks()
         return dict(title=dict(text=title, side="right"), thickness=12, len=0.7, tickvals=ticks,
                     ticktext=[reward_text(v) for v in ticks])
+
+
+@lru_cache(maxsize=1)
+def _reward_stops() -> tuple[np.ndarray, np.ndarray]:
+    """Positions [K] and RGB [K, 3] of the reward colour scale's stops, between which plotly interpolates
+    linearly (as `sample_colorscale` does)."""
+    scale = get_colorscale(REWARD_COLORSCALE)
+    stops = np.array([float(pos) for pos, _ in scale])
+    colours = np.array([_parse_rgb(c) for _, c in scale], dtype=np.float64)
+    return stops, colours
 
 
 def _parse_rgb(text: str) -> tuple[int, int, int]:

@@ -15,8 +15,9 @@ from typing import Sequence
 
 import numpy as np
 
+from jetx.errors import JetxError
 from jetx.viz.scene.geometry import JetTrack
-from jetx.viz.colors import leaf_colors, return_colors
+from jetx.viz.colors import RewardScale, leaf_colors, return_colors
 from jetx.viz.scene.run_view import RunView, TrajView
 
 SCENE_UNIT_M = 1000.0
@@ -27,7 +28,10 @@ RJ_SAMPLES_PER_STEP = 4
 SELECTED_SAMPLES_PER_STEP = 8
 SIMPLIFY_TOL_M = 5.0  # largest deviation of a simplified overview path from the flown one (< 1 px overview)
 RJ_PATH_RGB = (150, 150, 150)
-COLOR_MODES = ("leaf", "oracle return", "predicted return")
+# "leaf": one fixed colour per leaf number; "step reward": each step's predicted reward on the tree's
+# red-blue scale (a linear leaf's slope shows along the path); the returns colour whole trajectories.
+COLOR_MODES = ("leaf", "step reward", "oracle return", "predicted return")
+STEP_REWARD_BINS = 64  # overview paths are simplified within runs of one of this many bins of the scale
 
 # An illustrative runway for Land: the state origin is the touchdown point on the centre line and the
 # runway runs along +y (jetx.trainer.flight.state). 3000 m x 45 m, touchdown 300 m past the threshold.
@@ -125,11 +129,49 @@ class PathBatch:
                 np.concatenate([self.ej_colors, rj_cols]).astype(np.uint8))
 
 
-def segment_colors(traj: TrajView, step: np.ndarray, mode: str, ranges: dict[str, tuple[float, float]]) -> np.ndarray:
-    """uint8 [N, 3] colour of each segment of `traj` under colour `mode` (see COLOR_MODES)."""
+def color_modes(run: RunView) -> list[str]:
+    """The colour modes `run` can show, in COLOR_MODES order: the leaf modes need leaves, the predicted
+    ones a tree."""
+    off = set() if run.n_leaves else {"leaf"}
+    if run.tree is None:
+        off |= {"step reward", "predicted return"}
+    return [m for m in COLOR_MODES if m not in off]
+
+
+def default_color_mode(run: RunView) -> str:
+    """'step reward' for a tree with linear leaves (a leaf's colour would hide its slope), 'leaf' for a
+    tree of constant leaves or stored leaf ids, 'oracle return' otherwise."""
+    if run.has_linear_leaves:
+        return "step reward"
+    return "leaf" if run.n_leaves else "oracle return"
+
+
+def step_key(traj: TrajView, mode: str, scale: RewardScale | None) -> np.ndarray | None:
+    """Per-step key within whose runs an overview path may be simplified without changing its colours
+    under `mode` (None: the whole path is one run)."""
+    if mode == "leaf":
+        return traj.leaves
+    if mode == "step reward" and scale is not None:
+        return np.rint(np.nan_to_num(scale.positions(traj.predicted), nan=-1.0) * STEP_REWARD_BINS).astype(np.int64)
+    return None
+
+
+def segment_colors(traj: TrajView, step: np.ndarray, mode: str, ranges: dict[str, tuple[float, float]],
+                   scale: RewardScale | None = None) -> np.ndarray:
+    """uint8 [N, 3] colour of each segment of `traj` under colour `mode` (see COLOR_MODES).
+
+    Args:
+        step: the step index of each segment.
+        ranges: the run's return ranges (`return_ranges`), for the return modes.
+        scale: the run's step reward scale (`RunView.step_reward_scale`), for 'step reward'.
+    """
     if mode == "leaf":
         leaves = traj.leaves[step] if traj.length else np.zeros(len(step), np.int64)
         return leaf_colors(leaves)
+    if mode == "step reward":
+        if scale is None:
+            raise JetxError("colouring by step reward needs a reward tree")
+        return scale.rgb_array(traj.predicted[step] if traj.length else np.full(len(step), np.nan))
     kind = "oracle" if mode == "oracle return" else "predicted"
     value = traj.oracle_return if kind == "oracle" else traj.predicted_return
     lo, hi = ranges[kind]
@@ -154,14 +196,15 @@ class PathCache:
     """
 
     def __init__(self) -> None:
-        self._ej: dict[tuple[int, bool], tuple[np.ndarray, np.ndarray]] = {}
+        self._ej: dict[tuple[int, str], tuple[np.ndarray, np.ndarray]] = {}
         self._rj: dict[int, np.ndarray] = {}
 
-    def ej(self, t: TrajView, by_leaf: bool) -> tuple[np.ndarray, np.ndarray]:
-        """EJ segments of `t` and their step indices, split at leaf changes when `by_leaf`."""
-        key = (t.id, by_leaf)
+    def ej(self, t: TrajView, mode: str, scale: RewardScale | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """EJ segments of `t` and their step indices, split where the colour of `mode` changes (`step_key`;
+        one scale per cache: the run's)."""
+        key = (t.id, mode if mode in ("leaf", "step reward") else "")
         if key not in self._ej:
-            self._ej[key] = simplified_segments(t.ej, EJ_SAMPLES_PER_STEP, t.leaves if by_leaf else None)
+            self._ej[key] = simplified_segments(t.ej, EJ_SAMPLES_PER_STEP, step_key(t, mode, scale))
         return self._ej[key]
 
     def rj(self, t: TrajView) -> np.ndarray:
@@ -173,14 +216,14 @@ class PathCache:
         return self._rj[t.id]
 
     def batch(self, trajs: Sequence[TrajView], mode: str, ranges: dict[str, tuple[float, float]],
-              with_rj: bool = True) -> PathBatch:
-        """One PathBatch for `trajs` coloured by `mode` (see COLOR_MODES)."""
+              with_rj: bool = True, scale: RewardScale | None = None) -> PathBatch:
+        """One PathBatch for `trajs` coloured by `mode` (see COLOR_MODES and `segment_colors`)."""
         ej_p, ej_c, rj_p, own = [], [], [], []
         for t in trajs:
-            seg, step = self.ej(t, mode == "leaf")
+            seg, step = self.ej(t, mode, scale)
             if len(seg):
                 ej_p.append(seg)
-                ej_c.append(segment_colors(t, step, mode, ranges))
+                ej_c.append(segment_colors(t, step, mode, ranges, scale))
                 own.append(np.full(len(seg), t.id))
             if with_rj:
                 rj_p.append(self.rj(t))

@@ -22,6 +22,7 @@ from jetx.errors import JetxError
 from jetx.explain.render import id_ranges
 from jetx.trainer.reward.tree import RewardTree
 from jetx.trainer.loop.store import RunStore
+from jetx.viz.colors import RewardScale
 from jetx.viz.scene.geometry import JetTrack
 
 
@@ -128,6 +129,21 @@ class RunView:
             return self.tree.n_leaves
         known = [int(t.leaves.max()) for t in self.trajectories if t.length]
         return max(known, default=0)
+
+    @property
+    def has_linear_leaves(self) -> bool:
+        """Whether the tree has a leaf whose reward changes with the features (jetx's recipe)."""
+        return self.tree is not None and any(self.tree.is_linear(leaf) for leaf in self.tree.leaves())
+
+    @cached_property
+    def step_reward_scale(self) -> RewardScale | None:
+        """The colour scale of the steps' predicted rewards: every reward the tree's leaves can give and
+        every step's prediction (`RewardScale.of_tree`, as in the report), fixed under filters; None
+        without a tree."""
+        if self.tree is None:
+            return None
+        steps = [t.predicted for t in self.trajectories if t.length]
+        return RewardScale.of_tree(self.tree, np.concatenate(steps) if steps else ())
 
     def traj(self, traj_id: int) -> TrajView:
         """The trajectory with id `traj_id`; JetxError listing the valid ids if there is none."""

@@ -27,18 +27,19 @@ from typing import Any
 import numpy as np
 
 from jetx.errors import JetxError
-from jetx.viz.colors import leaf_reward_text
+from jetx.viz.colors import leaf_reward_text, reward_text
 from jetx.viz.scene.glb import line_segments_glb, srgb_to_linear
 from jetx.viz.scene.ground import add_ground
 from jetx.viz.scene.mesh import jet_mesh
 from jetx.viz.colors import hex_color, leaf_color, return_colors
 from jetx.viz.scene.playback import DEFAULT_FPS, Playback, Pose
 from jetx.viz.scene.paths import (
-    COLOR_MODES,
     SCENE_UNIT_M,
     RJ_SAMPLES_PER_STEP,
     SELECTED_SAMPLES_PER_STEP,
     PathCache,
+    color_modes,
+    default_color_mode,
     extent,
     overview_camera,
     return_ranges,
@@ -89,7 +90,8 @@ class Viewer:
         self.host = host
         self._ranges = return_ranges(run)
         self._paths = PathCache()
-        self._mode = "leaf" if run.n_leaves else "oracle return"
+        self._mode = default_color_mode(run)
+        self._scale = run.step_reward_scale
         self._shown: list[TrajView] = list(run.trajectories)
         self._selected: TrajView | None = None
         self._text: TrajText | None = None
@@ -197,7 +199,8 @@ class Viewer:
 
     def _refresh_paths(self) -> None:
         """Re-send the thin paths of all shown trajectories (one GLB of GL lines: one draw call)."""
-        batch = self._paths.batch(self._shown, self._mode, self._ranges, with_rj=self._rj_cb.value)
+        batch = self._paths.batch(self._shown, self._mode, self._ranges, with_rj=self._rj_cb.value,
+                                  scale=self._scale)
         self.n_path_segments = batch.n_segments
         if batch.n_segments == 0:
             if self._all_paths is not None:
@@ -219,7 +222,8 @@ class Viewer:
             return
         seg, step = segments(t.ej, SELECTED_SAMPLES_PER_STEP)
         # viser hands line vertex colours to three.js as linear values: pre-convert so they show as sRGB.
-        cols = np.rint(255.0 * srgb_to_linear(segment_colors(t, step, self._mode, self._ranges))).astype(np.uint8)
+        cols = np.rint(255.0 * srgb_to_linear(segment_colors(t, step, self._mode, self._ranges,
+                                                                      self._scale))).astype(np.uint8)
         self._sel_ej = scene.add_line_segments("/selected/ej", seg, np.repeat(cols[:, None], 2, axis=1),
                                                thickness=6.0, thickness_units="screen")
         rseg, _ = segments(t.rj, RJ_SAMPLES_PER_STEP)
@@ -243,9 +247,7 @@ class Viewer:
                 f"{tree_txt}  \nscene: 1 unit = 1 km; jets drawn larger than life (size below)"
             )
         with gui.add_folder("Display"):
-            modes = list(COLOR_MODES) if run.n_leaves else [m for m in COLOR_MODES if m != "leaf"]
-            if run.tree is None:
-                modes = [m for m in modes if m != "predicted return"]
+            modes = color_modes(run)
             self._color_dd = gui.add_dropdown("Colour by", modes, initial_value=self._mode)
             self._legend = gui.add_html("")
             self._rj_cb = gui.add_checkbox("RJ paths", True)
@@ -318,6 +320,12 @@ class Viewer:
                     f'margin-right:0.3em;vertical-align:middle"></span>{leaf}&nbsp;{reward}'
                 )
             html = '<div style="font-size:0.8em;line-height:1.5;columns:2">' + "<br>".join(rows) + "</div>"
+        elif self._mode == "step reward" and self._scale is not None:
+            sc = self._scale
+            stops = ", ".join(sc.hex(v) for v in np.linspace(sc.low, sc.high, 9))
+            html = (f'<div style="font-size:0.8em"><div style="height:0.8em;background:linear-gradient(to right, {stops})">'
+                    f'</div><span>{reward_text(sc.low)}</span><span style="float:right">{reward_text(sc.high)}</span>'
+                    "<div>predicted reward of each step: red low, blue high</div></div>")
         else:
             kind = "oracle" if self._mode == "oracle return" else "predicted"
             lo, hi = self._ranges[kind]

@@ -172,7 +172,7 @@ def test_simplify_keeps_within_tolerance_and_leaf_boundaries(chase_run: Path) ->
     batch = PathCache().batch(view.trajectories, "leaf", return_ranges(view))
     assert batch.ej_colors.shape == (len(batch.ej_points), 3)
     first = view.trajectories[0]
-    s0, st0 = PathCache().ej(first, True)
+    s0, st0 = PathCache().ej(first, "leaf")
     assert np.array_equal(batch.ej_colors[: len(s0)], leaf_colors(first.leaves[st0]))
 
 

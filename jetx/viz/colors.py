@@ -3,12 +3,12 @@
 * The diverging reward scale (`RewardScale`) shared by tree diagrams and plots: one scale maps a leaf
   reward to a colour so that a leaf looks the same in the Graphviz diagram, the partition plot and the
   predicted-vs-oracle plot of one report: red is low reward, blue is high.
-* The same scale for arrays of step rewards (`RewardScale.rgb_array`): the 3D viewer's colouring by each
-  step's predicted reward, which shows a linear leaf's slope along a path.
 * One fixed colour per leaf number (`leaf_color`) for the 3D views: the web viewer, the labelling app,
   the Rerun recording and their legends. It depends on the leaf number only, so it does not change when
   a filter hides some trajectories.
-* The paper's red-blue scale for trajectory returns (`return_colors`).
+* The paper's red-blue scale for trajectory returns (`return_colors`), through grey rather than white so
+  thin paths stay visible on the 3D views' white ground; `step_reward_colors` draws step rewards in it at
+  their `RewardScale` positions (a linear leaf's slope shows along a path).
 """
 
 from __future__ import annotations
@@ -16,11 +16,12 @@ from __future__ import annotations
 import colorsys
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 from typing import Any, Iterable, Sequence
 
 import numpy as np
-from plotly.colors import get_colorscale, sample_colorscale
+from plotly.colors import sample_colorscale
+
+from jetx.trainer.reward.slopes import slope_terms
 
 # Red (low) to blue (high) through near-white, as in the paper's figures.
 REWARD_COLORSCALE = "RdBu"
@@ -91,17 +92,6 @@ class RewardScale:
         """The colour of `value` as 0..255 integers."""
         return _parse_rgb(sample_colorscale(REWARD_COLORSCALE, [self.position(value)])[0])
 
-    def rgb_array(self, values: np.ndarray) -> np.ndarray:
-        """uint8 RGB [..., 3] of an array of rewards, the colours `rgb` gives one at a time (the scale's
-        stops interpolated at once: the viewer colours thousands of path segments); NaN is grey."""
-        values = np.asarray(values, dtype=np.float64)
-        t = np.nan_to_num(self.positions(values), nan=0.5)
-        stops, colours = _reward_stops()
-        rgb = np.stack([np.interp(t, stops, colours[:, k]) for k in range(3)], axis=-1)
-        out = np.rint(rgb).astype(np.uint8)
-        out[~np.isfinite(values)] = UNKNOWN_LEAF_RGB
-        return out
-
     def hex(self, value: float) -> str:
         """The colour of `value` as '#rrggbb' (what Graphviz wants)."""
         return "#%02x%02x%02x" % self.rgb(value)
@@ -145,16 +135,6 @@ class RewardScale:
         ticks = self.ticks()
         return dict(title=dict(text=title, side="right"), thickness=12, len=0.7, tickvals=ticks,
                     ticktext=[reward_text(v) for v in ticks])
-
-
-@lru_cache(maxsize=1)
-def _reward_stops() -> tuple[np.ndarray, np.ndarray]:
-    """Positions [K] and RGB [K, 3] of the reward colour scale's stops, between which plotly interpolates
-    linearly (as `sample_colorscale` does)."""
-    scale = get_colorscale(REWARD_COLORSCALE)
-    stops = np.array([float(pos) for pos, _ in scale])
-    colours = np.array([_parse_rgb(c) for _, c in scale], dtype=np.float64)
-    return stops, colours
 
 
 def _parse_rgb(text: str) -> tuple[int, int, int]:
@@ -210,12 +190,10 @@ def leaf_reward_text(tree: Any, leaf: int) -> str:
 
 
 def leaf_clip_text(tree: Any, leaf: int) -> str | None:
-    """'dist 20..80, alt 50..90': the ranges a linear leaf's features are fitted on and clipped to; None
-    for a constant leaf."""
-    clips = tree.leaf_clips(leaf)
-    if not clips:
-        return None
-    return ", ".join(f"{name} {format_number(lo, 3)}..{format_number(hi, 3)}" for name, lo, hi in clips)
+    """'dist 20..80 u, alt 50..90 u': the ranges a linear leaf's features are fitted on and clipped to, in
+    their units (`SlopeTerm.clip_text`); None for a constant leaf."""
+    terms = slope_terms(tree, leaf)
+    return ", ".join(t.clip_text() for t in terms) if terms else None
 
 
 def leaves_text(n: int) -> str:
@@ -278,6 +256,12 @@ def return_colors(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
     rgb = np.where(s < 0.5, lower, upper)
     rgb = np.where(np.isfinite(values)[..., None], rgb, np.array(UNKNOWN_LEAF_RGB, dtype=np.float64))
     return np.clip(np.rint(rgb), 0, 255).astype(np.uint8)
+
+
+def step_reward_colors(rewards: np.ndarray, scale: RewardScale) -> np.ndarray:
+    """uint8 RGB [..., 3] of step rewards for the 3D views: where each sits on `scale` (the centre is the
+    scale's, 0 when the rewards straddle it), drawn red (low) -> grey -> blue (high); NaN is dark grey."""
+    return return_colors(scale.positions(rewards), 0.0, 1.0)
 
 
 def hex_color(rgb: tuple[int, int, int]) -> str:

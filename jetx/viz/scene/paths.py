@@ -17,7 +17,7 @@ import numpy as np
 
 from jetx.errors import JetxError
 from jetx.viz.scene.geometry import JetTrack
-from jetx.viz.colors import RewardScale, leaf_colors, return_colors
+from jetx.viz.colors import RewardScale, leaf_colors, return_colors, step_reward_colors
 from jetx.viz.scene.run_view import RunView, TrajView
 
 SCENE_UNIT_M = 1000.0
@@ -29,7 +29,7 @@ SELECTED_SAMPLES_PER_STEP = 8
 SIMPLIFY_TOL_M = 5.0  # largest deviation of a simplified overview path from the flown one (< 1 px overview)
 RJ_PATH_RGB = (150, 150, 150)
 # "leaf": one fixed colour per leaf number; "step reward": each step's predicted reward on the tree's
-# red-blue scale (a linear leaf's slope shows along the path); the returns colour whole trajectories.
+# scale (`step_reward_colors`) (a linear leaf's slope shows along the path); the returns colour whole trajectories.
 COLOR_MODES = ("leaf", "step reward", "oracle return", "predicted return")
 STEP_REWARD_BINS = 64  # overview paths are simplified within runs of one of this many bins of the scale
 
@@ -171,7 +171,7 @@ def segment_colors(traj: TrajView, step: np.ndarray, mode: str, ranges: dict[str
     if mode == "step reward":
         if scale is None:
             raise JetxError("colouring by step reward needs a reward tree")
-        return scale.rgb_array(traj.predicted[step] if traj.length else np.full(len(step), np.nan))
+        return step_reward_colors(traj.predicted[step] if traj.length else np.full(len(step), np.nan), scale)
     kind = "oracle" if mode == "oracle return" else "predicted"
     value = traj.oracle_return if kind == "oracle" else traj.predicted_return
     lo, hi = ranges[kind]

@@ -31,7 +31,7 @@ from jetx.viz.colors import leaf_reward_text, reward_text
 from jetx.viz.scene.glb import line_segments_glb, srgb_to_linear
 from jetx.viz.scene.ground import add_ground
 from jetx.viz.scene.mesh import jet_mesh
-from jetx.viz.colors import hex_color, leaf_color, return_colors
+from jetx.viz.colors import hex_color, leaf_color, return_colors, step_reward_colors
 from jetx.viz.scene.playback import DEFAULT_FPS, Playback, Pose
 from jetx.viz.scene.paths import (
     SCENE_UNIT_M,
@@ -322,7 +322,8 @@ class Viewer:
             html = '<div style="font-size:0.8em;line-height:1.5;columns:2">' + "<br>".join(rows) + "</div>"
         elif self._mode == "step reward" and self._scale is not None:
             sc = self._scale
-            stops = ", ".join(sc.hex(v) for v in np.linspace(sc.low, sc.high, 9))
+            stops = ", ".join(hex_color(tuple(int(c) for c in step_reward_colors(np.array(v), sc)))
+                              for v in np.linspace(sc.low, sc.high, 9))
             html = (f'<div style="font-size:0.8em"><div style="height:0.8em;background:linear-gradient(to right, {stops})">'
                     f'</div><span>{reward_text(sc.low)}</span><span style="float:right">{reward_text(sc.high)}</span>'
                     "<div>predicted reward of each step: red low, blue high</div></div>")

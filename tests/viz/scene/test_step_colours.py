@@ -11,7 +11,7 @@ import pytest
 
 from jetx.trainer.flight.features import FEATURE_INDEX
 from jetx.trainer.reward.tree import LinearLeaves, RewardTree
-from jetx.viz.colors import leaf_colors
+from jetx.viz.colors import leaf_colors, return_colors
 from jetx.viz.scene.paths import PathCache, color_modes, default_color_mode, return_ranges, segment_colors
 from jetx.viz.scene.run_view import RunView, load_run_view
 from jetx.viz.scene.sample_run import make_sample_run
@@ -55,8 +55,8 @@ def test_steps_of_one_linear_leaf_take_the_colours_of_their_rewards(constant_vie
     traj = max(view.trajectories, key=lambda t: int(np.sum(t.leaves == leaf)))
     steps = np.flatnonzero(traj.leaves == leaf)
     colours = segment_colors(traj, steps, "step reward", ranges, scale).astype(int)
-    expected = np.array([scale.rgb(r) for r in traj.predicted[steps]])
-    assert np.array_equal(colours, expected)  # the report's colour of each reward
+    expected = return_colors(np.array([scale.position(r) for r in traj.predicted[steps]]), 0.0, 1.0)
+    assert np.array_equal(colours, expected)  # where each reward sits on the tree's scale
     assert len(np.unique(colours, axis=0)) > len(steps) // 3  # the slope shows: many colours in one leaf
     # the step with the larger reward is the bluer one
     lo, hi = steps[np.argmin(traj.predicted[steps])], steps[np.argmax(traj.predicted[steps])]
@@ -84,7 +84,8 @@ def test_constant_leaves_default_to_leaf_colours_and_one_colour_per_leaf(constan
         by_reward = segment_colors(traj, steps, "step reward", ranges, scale)
         for leaf in np.unique(traj.leaves):
             assert len(np.unique(by_reward[traj.leaves == leaf], axis=0)) == 1
-            assert np.array_equal(by_reward[traj.leaves == leaf][0], scale.rgb(view.tree.leaf_reward(int(leaf))))
+            at = scale.position(view.tree.leaf_reward(int(leaf)))
+            assert np.array_equal(by_reward[traj.leaves == leaf][0], return_colors(np.array(at), 0.0, 1.0))
 
 
 def test_viewer_offers_and_defaults_to_step_reward_on_linear_leaves(constant_view: RunView) -> None:

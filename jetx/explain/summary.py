@@ -159,14 +159,16 @@ class TreeSummary:
         return lines
 
     def to_text(self) -> str:
-        lines = [f"reward tree: {self.n_leaves} leaves, depth {self.depth}   [{self.header}]"]
+        size = f"{self.n_leaves} {'leaf' if self.n_leaves == 1 else 'leaves'}, depth {self.depth}"
+        lines = [f"reward tree: {size}   [{self.header}]"]
         lines += ["rules:"] + ["  " + s for s in self.rules_text.splitlines()] + [""]
         lines += self._lines(md=False)
         lines += [f"note: {n}" for n in self.notes]
         return text_lines(lines).rstrip()
 
     def to_markdown(self) -> str:
-        lines = [f"### Reward tree: {self.n_leaves} leaves, depth {self.depth}", "",
+        size = f"{self.n_leaves} {'leaf' if self.n_leaves == 1 else 'leaves'}, depth {self.depth}"
+        lines = [f"### Reward tree: {size}", "",
                  f"*{escape.markdown(self.header)}*", "", "```text",
                  *(escape.code_block(line) for line in self.rules_text.splitlines()), "```", ""]
         body = self._lines(md=True)

@@ -505,7 +505,8 @@ class Verification:
         else:
             olo, ohi = self.outside_range
             lines.append(f"reward outside the region: {olo:+.4g} .. {ohi:+.4g} "
-                         f"({len(self.outside_leaves)} leaves have a part outside)")
+                         f"({len(self.outside_leaves)} {'leaf has' if len(self.outside_leaves) == 1 else 'leaves have'} "
+                         "a part outside)")
             lines.append(self._relation("below", self.below, self.high_in, self.low_out))
             lines.append(self._relation("above", self.above, self.low_in, self.high_out))
         a, b = self.train_steps_in_region

@@ -6,7 +6,9 @@
 * One fixed colour per leaf number (`leaf_color`) for the 3D views: the web viewer, the labelling app,
   the Rerun recording and their legends. It depends on the leaf number only, so it does not change when
   a filter hides some trajectories.
-* The paper's red-blue scale for trajectory returns (`return_colors`).
+* The paper's red-blue scale for trajectory returns (`return_colors`), through grey rather than white so
+  thin paths stay visible on the 3D views' white ground; `step_reward_colors` draws step rewards in it at
+  their `RewardScale` positions (a linear leaf's slope shows along a path).
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 from plotly.colors import sample_colorscale
+
+from jetx.trainer.reward.slopes import slope_terms
 
 # Red (low) to blue (high) through near-white, as in the paper's figures.
 REWARD_COLORSCALE = "RdBu"
@@ -78,6 +82,11 @@ class RewardScale:
         """Where `value` sits on the colour scale, in [0, 1] (0.5 = centre)."""
         t = 0.5 + 0.5 * (float(value) - self.centre) / self.half_width
         return min(1.0, max(0.0, t))
+
+    def positions(self, values: np.ndarray) -> np.ndarray:
+        """`position` of each value of an array (NaN stays NaN)."""
+        values = np.asarray(values, dtype=np.float64)
+        return np.clip(0.5 + 0.5 * (values - self.centre) / self.half_width, 0.0, 1.0)
 
     def rgb(self, value: float) -> tuple[int, int, int]:
         """The colour of `value` as 0..255 integers."""
@@ -181,12 +190,10 @@ def leaf_reward_text(tree: Any, leaf: int) -> str:
 
 
 def leaf_clip_text(tree: Any, leaf: int) -> str | None:
-    """'dist 20..80, alt 50..90': the ranges a linear leaf's features are fitted on and clipped to; None
-    for a constant leaf."""
-    clips = tree.leaf_clips(leaf)
-    if not clips:
-        return None
-    return ", ".join(f"{name} {format_number(lo, 3)}..{format_number(hi, 3)}" for name, lo, hi in clips)
+    """'dist 20..80 u, alt 50..90 u': the ranges a linear leaf's features are fitted on and clipped to, in
+    their units (`SlopeTerm.clip_text`); None for a constant leaf."""
+    terms = slope_terms(tree, leaf)
+    return ", ".join(t.clip_text() for t in terms) if terms else None
 
 
 def leaves_text(n: int) -> str:
@@ -249,6 +256,12 @@ def return_colors(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
     rgb = np.where(s < 0.5, lower, upper)
     rgb = np.where(np.isfinite(values)[..., None], rgb, np.array(UNKNOWN_LEAF_RGB, dtype=np.float64))
     return np.clip(np.rint(rgb), 0, 255).astype(np.uint8)
+
+
+def step_reward_colors(rewards: np.ndarray, scale: RewardScale) -> np.ndarray:
+    """uint8 RGB [..., 3] of step rewards for the 3D views: where each sits on `scale` (the centre is the
+    scale's, 0 when the rewards straddle it), drawn red (low) -> grey -> blue (high); NaN is dark grey."""
+    return return_colors(scale.positions(rewards), 0.0, 1.0)
 
 
 def hex_color(rgb: tuple[int, int, int]) -> str:

@@ -4,17 +4,21 @@ A reward model is useful when it scores flights it has never seen the way the ex
 makes, per task, a fixed **pool** of flown trajectories from a mix of agents, and draws from it, per seed,
 disjoint training and test sets with the oracle's per-step rewards:
 
-* ``evalset`` (100): the task's shipped evaluation dataset (PETS planning on the oracle reward, with action
-  noise from 0 to 1; see `jetx.trainer.loop.orr_reference`);
+* ``oracle`` (100): PETS planning on the oracle reward with action noise ``frac(k * golden ratio)``
+  (0 to 1), made as the shipped evaluation set is (`jetx.trainer.loop.orr_reference`, same planner and
+  noise) but other flights;
 * ``random`` (150): uniform random actions;
 * ``tree`` (120): PETS planning on paper-recipe reward trees, 30 flights for each of 4 trees fitted on
   25, 50, 100 and 200 of the trajectories above with 5 oracle preferences per trajectory (so from poor
   to good trees), with action noise ``0.5 * frac(k * golden ratio)`` and 5 CEM iterations (half the
   paper's: half the flying time).
 
-Initial conditions of pool flight k come from seed ``POOL_SEED_BASE + k`` (the evaluation set keeps its
-own), so the pool (370 trajectories) never shares a start with the reference rollouts or the evaluation
-set. Building a pool flies 270 episodes (0.5-4 minutes per task on 2 shared cores).
+Pool flight k (0-99 oracle, 100-249 random, 250-369 tree) starts from the initial conditions of seed
+``POOL_SEED_BASE + k``, and its generators are seeded from the same base, so the pool (370
+trajectories) shares no flight with Table 1's evaluation set (seeds ``EVALSET_SEED_BASE + k``) nor with
+the reference rollouts of the ORR medians (``ROLLOUT_SEED_BASE + k``): models tuned and scored on it
+never see the flights Table 1 scores them on. Building a pool flies 370 episodes (1.5-2 minutes per
+task on 2 shared cores).
 
 The pools ship in the repository (``benchmarks/data/heldout_<task>.npz``, features stored as float32)
 so that every machine scores the same flights: a PETS flight depends on the last bits of torch's CPU
@@ -44,14 +48,15 @@ from typing import Any, Callable
 
 import numpy as np
 
-POOL_VERSION = 1
+POOL_VERSION = 2  # 1 held the evaluation set itself in place of the oracle flights
 POOL_SEED_BASE = 700_000_000
 N_RANDOM = 150
 TREE_SIZES = (25, 50, 100, 200)
 FLIGHTS_PER_TREE = 30
 TREE_NOISE_MAX = 0.5
 TREE_PLANNER = {"iterations": 5}  # half the paper's CEM iterations: half the flying time, similar flights
-AGENTS = ("evalset", "random", "tree")
+N_ORACLE = 100
+AGENTS = ("oracle", "random", "tree")
 _GOLDEN = 0.6180339887498949
 
 
@@ -64,8 +69,9 @@ def pool_path(task: str) -> Path:
 
 
 def pool_assets(task: str) -> dict[str, str]:
-    """sha256 of the files a task's pool is flown with: its reference data (the evaluation set) and the
-    dynamics weights its PETS flights plan with."""
+    """sha256 of the files a task's pool is flown with: its reference data (whose settings make the
+    oracle flights, and whose evaluation set the pool avoids) and the dynamics weights its PETS flights
+    plan with."""
     from jetx.trainer.loop.orr_reference import asset_path, dynamics_sha256, file_sha256
 
     return {"reference": file_sha256(asset_path(task)), "dynamics": dynamics_sha256(task, None) or "missing"}
@@ -102,37 +108,39 @@ def build_pool(task: str, log: Callable[[str], None] = print) -> dict[str, np.nd
 
     from jetx.trainer.flight.features import FEATURE_NAMES
     from jetx.trainer.flight.tasks import fly_episode
-    from jetx.trainer.loop.orr_reference import NoisyPolicy, ReferenceData, asset_path, planner_config
+    from jetx.trainer.loop.orr_reference import (NoisyPolicy, ReferenceData, asset_path, fly_evalset_trajectory,
+                                                 planner_config)
     from jetx.trainer.pets.policies import make_policy
     from jetx.trainer.reward.fit import fit_reward_tree
 
     torch.set_num_threads(1)
     t0 = time.perf_counter()
-    # the shipped evaluation set as data (features and oracle rewards; no replay check needed)
-    ref = ReferenceData.from_bytes(asset_path(task).read_bytes(), source=str(asset_path(task)))
-    X = [ref.eval_X]
-    traj = [ref.eval_traj.astype(np.int64)]
-    reward = [ref.eval_oracle_rewards]
-    n_eval = int(ref.eval_traj.max()) + 1
-    agent = [np.zeros(n_eval, dtype=np.int64)]
-    noise = [np.asarray(ref.eval_noise, dtype=np.float64)]
-    k = 0  # pool flight number (initial conditions POOL_SEED_BASE + k)
+    settings = ReferenceData.from_bytes(asset_path(task).read_bytes(), source=str(asset_path(task))).settings
+    X: list[np.ndarray] = []
+    traj: list[np.ndarray] = []
+    reward: list[np.ndarray] = []
+    agent: list[np.ndarray] = []
+    noise: list[np.ndarray] = []
+    k = 0  # pool flight number = trajectory id (initial conditions POOL_SEED_BASE + k)
 
     def add(tr: Any, code: int, sigma: float) -> None:
         nonlocal k
-        tid = n_eval + k
         X.append(np.asarray(tr.features, dtype=np.float64))
-        traj.append(np.full(tr.length, tid, dtype=np.int64))
+        traj.append(np.full(tr.length, k, dtype=np.int64))
         reward.append(np.asarray(tr.oracle_rewards, dtype=np.float64))
         agent.append(np.array([code]))
         noise.append(np.array([sigma]))
         k += 1
 
-    for r in range(N_RANDOM):
+    for _ in range(N_ORACLE):
+        tr, sigma = fly_evalset_trajectory(settings, k, seed_base=POOL_SEED_BASE)
+        add(tr, 0, sigma)
+    log(f"{task}: {N_ORACLE} noisy oracle flights ({time.perf_counter() - t0:.0f} s)")
+    for _ in range(N_RANDOM):
         rng = np.random.default_rng([POOL_SEED_BASE, k, 1])
         add(fly_episode(task, make_policy("random", task, rng), POOL_SEED_BASE + k), 1, 1.0)
     log(f"{task}: {N_RANDOM} random flights ({time.perf_counter() - t0:.0f} s)")
-    # trees from poor to good, fitted on evaluation-set and random flights
+    # trees from poor to good, fitted on oracle and random flights
     Xs, ts, rs = np.concatenate(X), np.concatenate(traj), np.concatenate(reward)
     ids = np.unique(ts)
     rets = np.bincount(np.searchsorted(ids, ts), weights=rs)
@@ -142,8 +150,8 @@ def build_pool(task: str, log: Callable[[str], None] = print) -> dict[str, np.nd
         rng = np.random.default_rng([POOL_SEED_BASE, 100 + size])
         a, b, p = _oracle_prefs(ids[pick], rets, min(5 * size, size * (size - 1) // 2), rng)
         mask = np.isin(ts, ids[pick])
-        tree = fit_reward_tree(Xs[mask], ts[mask], a, b, p, feature_names=FEATURE_NAMES, rng=size,
-                               return_sign="negative" if task == "land" else "positive")
+        tree = fit_reward_tree(Xs[mask], ts[mask], a, b, p, recipe="paper", feature_names=FEATURE_NAMES,
+                               rng=size, return_sign="negative" if task == "land" else "positive")
         for f in range(FLIGHTS_PER_TREE):
             sigma = TREE_NOISE_MAX * ((k * _GOLDEN) % 1.0)
             rng = np.random.default_rng([POOL_SEED_BASE, k, 2])

@@ -34,9 +34,35 @@ def test_pool_holds_every_agent_and_consistent_rows(task: str) -> None:
     assert np.all(np.diff(pool["traj"]) >= 0), "rows of a trajectory must be contiguous"
     assert pool["X"].dtype == np.float64 and pool["X"].shape == (len(pool["traj"]), len(pool["feature_names"]))
     assert np.all(np.isfinite(pool["X"])) and np.all(np.isfinite(pool["reward"]))
-    assert np.bincount(pool["agent"]).tolist() == [100, heldout.N_RANDOM,
+    assert np.bincount(pool["agent"]).tolist() == [heldout.N_ORACLE, heldout.N_RANDOM,
                                                    len(heldout.TREE_SIZES) * heldout.FLIGHTS_PER_TREE]
     assert counts.min() >= 1
+
+
+def _trajectory_digests(X: np.ndarray, traj: np.ndarray) -> tuple[set[bytes], set[bytes]]:
+    """(whole trajectories, first rows) of features as float32 bytes, the precision the pools store."""
+    X32 = np.ascontiguousarray(X, dtype=np.float32)
+    starts = np.flatnonzero(np.r_[True, traj[1:] != traj[:-1]])
+    ends = np.r_[starts[1:], len(traj)]
+    return {X32[s:e].tobytes() for s, e in zip(starts, ends)}, {X32[s].tobytes() for s in starts}
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_pool_shares_no_flight_with_the_evaluation_set_or_reference_rollouts(task: str) -> None:
+    # Models tuned and scored on the pools must never have seen the flights Table 1 scores them on.
+    from jetx.trainer.loop.orr_reference import ReferenceData, asset_path
+
+    ref = ReferenceData.from_bytes(asset_path(task).read_bytes())
+    pool = heldout.load_pool(task, build=False)
+    pool_whole, pool_starts = _trajectory_digests(pool["X"], pool["traj"])
+    eval_whole, eval_starts = _trajectory_digests(ref.eval_X, ref.eval_traj)
+    assert len(pool_whole) == 370 and len(eval_whole) == len(np.unique(ref.eval_traj))
+    assert not pool_whole & eval_whole
+    assert not pool_starts & eval_starts, "a pool flight starts where an evaluation flight does"
+    # the reference rollouts keep only their returns: a shared random flight would repeat one exactly
+    ids, inv = np.unique(pool["traj"], return_inverse=True)
+    returns = np.bincount(inv, weights=pool["reward"])
+    assert not set(returns.tolist()) & (set(ref.random_returns.tolist()) | set(ref.oracle_returns.tolist()))
 
 
 def test_split_is_disjoint_and_seeded() -> None:

@@ -254,17 +254,22 @@ def evalset_noise(noise_max: float, k: int) -> float:
     return float(noise_max) * ((int(k) * 0.6180339887498949) % 1.0)
 
 
-def fly_evalset_trajectory(settings: ReferenceSettings, k: int) -> tuple[Trajectory, float]:
-    """Evaluation-dataset trajectory k and its action-noise std."""
+def fly_evalset_trajectory(settings: ReferenceSettings, k: int,
+                           seed_base: int = EVALSET_SEED_BASE) -> tuple[Trajectory, float]:
+    """Evaluation-dataset trajectory k and its action-noise std.
+
+    `seed_base` moves the initial conditions (``seed_base + k``) and the generators: another base flies
+    flights of the same making that share nothing with the evaluation set.
+    """
     from jetx.trainer.pets.policies import make_policy
     from jetx.trainer.flight.tasks import fly_episode
 
     sigma = evalset_noise(settings.noise_max, k)
-    rng = np.random.default_rng([EVALSET_SEED_BASE, int(k), AGENT_CODES["evalset"]])
+    rng = np.random.default_rng([int(seed_base), int(k), AGENT_CODES["evalset"]])
     base = make_policy("oracle", settings.task, rng, config=planner_config(settings.planner),
                        dynamics=dynamics_for(settings.task, settings.dynamics))
     policy = NoisyPolicy(base, sigma, rng)
-    return fly_episode(settings.task, policy, EVALSET_SEED_BASE + int(k)), sigma
+    return fly_episode(settings.task, policy, int(seed_base) + int(k)), sigma
 
 
 def build_reference(settings: ReferenceSettings, progress: Progress | None = None) -> ReferenceData:

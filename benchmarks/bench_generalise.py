@@ -1,12 +1,16 @@
 """Held-out generalisation of reward models: how well they order flights they were not fitted on.
 
-Protocol (per task and seed; data from `benchmarks.heldout`): 200 training trajectories with random
-oracle preferences between them, 100 test trajectories from the same mix of agents (evaluation set,
-random, tree-PETS); every model is fitted on the training part and scored on the test part by
+Protocol (per task and seed; data from `benchmarks.heldout`, flights disjoint from Table 1's evaluation
+set): 200 training trajectories with random oracle preferences between them, 100 test trajectories from
+the same mix of agents (noisy oracle PETS, random, tree-PETS); every model is fitted on the training
+part and scored on the test part by
 
 * **pair accuracy**: the share of the 4950 test pairs (those with unequal oracle returns) whose order
   the predicted returns get right (a predicted tie is wrong, the 0-1 rule of the fit);
-* **Kendall tau** of predicted against oracle test returns.
+* **Kendall tau** of predicted against oracle test returns;
+
+and sized by its **terms**: a tree's splits plus the slopes of its linear leaves (a constant leaf adds
+none), the linear model's nonzero feature weights.
 
 Models: ``paper`` (the paper's 0-1 tree, `recipe="paper"`, return sign as the authors set it per task:
 negative for Land), ``var`` (the authors' variance baseline: variance growth, cross-entropy pruning),
@@ -65,6 +69,16 @@ class LinearBT:
 
     def predict(self, X: np.ndarray) -> np.ndarray:
         return self._design(X) @ self.w
+
+    @property
+    def n_terms(self) -> int:
+        """Features with a nonzero weight (the length constant is the intercept, not a term)."""
+        return int(np.count_nonzero(self.w[:-1]))
+
+
+def tree_terms(tree) -> int:
+    """Splits plus slopes of linear leaves: the numbers a reader of the tree has to take in."""
+    return int(np.count_nonzero(tree.feature >= 0) + np.count_nonzero(tree.linear.feature >= 0))
 
 
 def fit_model(name: str, task: str, d: dict, a: np.ndarray, b: np.ndarray, p: np.ndarray, seed: int,
@@ -132,25 +146,30 @@ def main(argv: list[str] | None = None) -> int:
                     w0, c0 = time.perf_counter(), time.process_time()
                     model, leaves = fit_model(m, task, d, a, b, p, seed, args.nn_updates)
                     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+                    terms = tree_terms(model) if leaves is not None else getattr(model, "n_terms", None)
                     ids = np.unique(d["traj_test"])
                     G = np.bincount(np.searchsorted(ids, d["traj_test"]),
                                     weights=np.asarray(model.predict(d["X_test"]), dtype=np.float64))
                     rows[m].append({"seed": seed, "acc": pair_accuracy(d["returns_test"], G),
-                                    "tau": kendall(G, d["returns_test"]), "leaves": leaves, "cpu_s": cpu,
-                                    "wall_s": wall})
+                                    "tau": kendall(G, d["returns_test"]), "leaves": leaves, "terms": terms,
+                                    "cpu_s": cpu, "wall_s": wall})
             res = out["results"].setdefault(cond, {}).setdefault(task, {})
             for m in models:
                 r = rows[m]
                 leaves = [x["leaves"] for x in r if x["leaves"] is not None]
+                terms = [x["terms"] for x in r if x["terms"] is not None]
                 res[m] = {"seeds": r, "acc": summary([x["acc"] for x in r]),
                           "tau": summary([x["tau"] if x["tau"] is not None else 0.0 for x in r]),
                           "leaves_median": float(np.median(leaves)) if leaves else None,
+                          "terms_median": float(np.median(terms)) if terms else None,
+                          "terms_max": int(max(terms)) if terms else None,
                           "cpu_s_median": float(np.median([x["cpu_s"] for x in r])),
                           "wall_s_median": float(np.median([x["wall_s"] for x in r]))}
                 s = res[m]
                 print(f"{cond:6s} {task:7s} {m:7s} acc {s['acc']['median']:.3f} [{s['acc']['min']:.3f}, "
                       f"{s['acc']['max']:.3f}] sd {s['acc']['sd']:.3f}  tau {s['tau']['median']:.3f}  leaves "
-                      f"{s['leaves_median'] if leaves else '-'}  cpu {s['cpu_s_median']:.2f} s  "
+                      f"{s['leaves_median'] if leaves else '-'}  terms {s['terms_median'] if terms else '-'}  "
+                      f"cpu {s['cpu_s_median']:.2f} s  "
                       f"wall {s['wall_s_median']:.2f} s", flush=True)
     out["machine"]["load_end"] = os.getloadavg()[0]
     out["total_s"] = time.perf_counter() - t_all

@@ -274,15 +274,13 @@ def explain_cmd(
 ) -> None:
     """Explain a reward tree: summary, leaf trace (--leaf), leaf comparison (--compare), trajectory story
     (--traj), one timestep (--traj --t) and its counterfactuals (--counterfactual)."""
-    from jetx.explain.command import explain_command
+    from jetx.commands.explain import explain_command
 
     if as_json and markdown:
         raise JetxError("choose one of --json and --markdown")
     fmt = "json" if as_json else "markdown" if markdown else "text"
-    typer.echo(explain_command(
-        target, update=update, leaf=leaf, compare=compare, traj=traj, t=t, counterfactual=counterfactual,
-        trajectories=trajectories, preferences=preferences, task=task, fmt=fmt, max_changes=max_changes,
-    ))
+    explain_command(target, update=update, leaf=leaf, compare=compare, traj=traj, t=t, counterfactual=counterfactual,
+                    trajectories=trajectories, preferences=preferences, task=task, fmt=fmt, max_changes=max_changes)
 
 
 @app.command("verify")
@@ -299,10 +297,10 @@ def verify_cmd(
     """Exactly what a reward tree rewards over a region of feature space: the leaves meeting it, the reward
     range inside and outside, whether every reward inside is below (above) every reward outside, and the
     share of training timesteps there."""
-    from jetx.explain.verify import verify_command
+    from jetx.commands.explain import verify_command
 
-    typer.echo(verify_command(target, conditions, update=update, trajectories=trajectories,
-                              preferences=preferences, fmt="json" if as_json else "text"))
+    verify_command(target, conditions, update=update, trajectories=trajectories, preferences=preferences,
+                   fmt="json" if as_json else "text")
 
 
 # --- tree diagrams and reports --------------------------------------------------------------------
@@ -320,10 +318,9 @@ def tree_cmd(
     ),
 ) -> None:
     """Draw a reward tree with Graphviz: rules, leaf rewards and counts, coloured by reward."""
-    from jetx.viz.trees import render_tree
+    from jetx.commands.pictures import tree_command
 
-    result = render_tree(source, out, update=update, features=features)
-    typer.echo(result if out is None else f"wrote {result}")
+    tree_command(source, out, update=update, features=features)
 
 
 @app.command("report")
@@ -341,11 +338,9 @@ def report_cmd(
     window: int = typer.Option(1, "--window", min=1, max=MAX_EPISODES, help="Sliding window of the learning-curve medians, in episodes."),
 ) -> None:
     """Write one self-contained HTML report (offline plotly) of one or several runs."""
-    from jetx.viz.report import build_report
+    from jetx.commands.pictures import report_command
 
-    path = build_report(runs, out, traj=traj or [], features=features, series=series, update=update,
-                        window=window)
-    typer.echo(f"wrote {path}")
+    report_command(runs, out, traj=traj or [], features=features, series=series, update=update, window=window)
 
 
 # --- 3D viewers -----------------------------------------------------------------------------------
@@ -361,9 +356,9 @@ def view_cmd(
     leaf: Optional[int] = typer.Option(None, "--leaf", help="Start with only the trajectories visiting this leaf."),
 ) -> None:
     """Serve a 3D web viewer of the run's flights, coloured by leaf or return, until Ctrl-C."""
-    from jetx.viz.scene.viewer import serve
+    from jetx.commands.view import view_command
 
-    serve(run, update=update, host=host, port=port, traj=traj, leaf=leaf, out=typer.echo)
+    view_command(run, update, host, port, traj, leaf)
 
 
 @app.command("replay")
@@ -379,16 +374,9 @@ def replay_cmd(
     ref_alt: Optional[float] = typer.Option(None, "--ref-alt", help="Tacview: ground altitude there, m (default 0)."),
 ) -> None:
     """Write trajectories as a Rerun recording (.rrd, or --spawn) or a Tacview flight file (.acmi)."""
-    from jetx.viz.scene.acmi import Reference
-    from jetx.viz.scene.replay import replay
+    from jetx.commands.view import replay_command
 
-    ref = None
-    if ref_lat is not None or ref_lon is not None or ref_alt is not None:
-        d = Reference()
-        ref = Reference(d.lat if ref_lat is None else ref_lat, d.lon if ref_lon is None else ref_lon,
-                        d.alt if ref_alt is None else ref_alt)
-    path = replay(run, traj, out=out, spawn=spawn, update=update, ref=ref, rate_hz=rate)
-    typer.echo(f"wrote {path}" if path is not None else "sent to the Rerun viewer")
+    replay_command(run, traj, out, spawn, update, rate, ref_lat, ref_lon, ref_alt)
 
 
 # --- sweeps ---------------------------------------------------------------------------------------
@@ -457,10 +445,9 @@ def label_cmd(
                               "random (the queue's own order), disagreement, structure or mixed (docs/query.md)."),
 ) -> None:
     """Label pairs of flights in the browser: 3D playback side by side or overlaid, answers saved at once."""
-    from jetx.label.session import serve_labels
+    from jetx.commands.label import label_command
 
-    serve_labels(run, annotator, host=host, port=port, mode=queue, budget=budget,
-                 require_token=True if require_token else None, query=query)
+    label_command(run, annotator, host, port, queue, budget, True if require_token else None, query)
 
 
 @app.command("experts")
@@ -474,7 +461,7 @@ def experts_cmd(
 ) -> None:
     """Compare experts: agreement, each tree against everyone's answers, self-contradictions, Bradley-Terry
     temperature against their own tree, and the rules where their trees differ most."""
-    from jetx.label.experts import experts_command
+    from jetx.commands.experts import experts_command
 
     experts_command(run, annotator, as_json=as_json, save_trees=save_trees)
 

@@ -33,10 +33,9 @@ def _root() -> None:
 @app.command()
 def version() -> None:
     """Print the versions of jetx and of the libraries its results depend on."""
-    from jetx.versions import versions
+    from jetx.commands.version import version_command
 
-    for name, ver in versions().items():
-        typer.echo(f"{name} {ver}")
+    version_command()
 
 
 # --- flight core ----------------------------------------------------------------------------------
@@ -52,7 +51,7 @@ def fly_cmd(
                                             "features, oracle reward) to this CSV file."),
 ) -> None:
     """Fly one episode on JSBSim's F-16 and print a per-step table of key features and the oracle reward."""
-    from jetx.trainer.commands.fly import fly_command
+    from jetx.commands.flight import fly_command
 
     fly_command(task, policy, seed, csv_file)
 
@@ -62,7 +61,7 @@ def demo_cmd(
     seed: int = typer.Option(0, "--seed", min=0, max=SEED_MAX, help="Seed of every episode, 0 <= seed < 2**32."),
 ) -> None:
     """Fly one random-policy episode of each task; one line each: steps, return, end reason, min altitude."""
-    from jetx.trainer.commands.fly import demo_command
+    from jetx.commands.flight import demo_command
 
     demo_command(seed)
 
@@ -78,7 +77,8 @@ def fit_cmd(
                                      "(P(a preferred to b); 0.5 = tie) and optionally annotator."),
     out: Path = typer.Option(..., "--out", help="Where to write the tree JSON."),
     recipe: str = typer.Option("jetx", "--recipe", help="jetx (jetx's own: Bradley-Terry growth, linear leaves, "
-                               "size by cross-validation; best on unseen flights) or paper (the paper's, exactly)."),
+                               "size by cross-validation; best on unseen flights) or paper (the paper's, exactly); "
+                               "or a model name of jetx train (tree, tree-var, tree-var-01, tree-jetx)."),
     split: Optional[str] = typer.Option(None, "--split", help="Paper recipe: growth criterion 0-1 (default) or "
                                         "var (CART baseline, pruned on cross-entropy)."),
     alpha: Optional[float] = typer.Option(None, "--alpha", help="Paper recipe: pruning penalty per leaf (default "
@@ -95,10 +95,10 @@ def fit_cmd(
                                             "(one expert's tree; needs the annotator column)."),
 ) -> None:
     """Fit a reward tree to trajectories and pairwise preferences; print a summary and the tree's rules."""
-    from jetx.trainer.reward.tabular import fit_command
+    from jetx.commands.fit import fit_command
 
-    fit_command(trajectories, preferences, out, split, alpha, max_leaves, features, seed, sign, annotator, recipe,
-                folds)
+    fit_command(trajectories, preferences, out, recipe, split, alpha, folds, max_leaves, features, seed, sign,
+                annotator)
 
 
 @app.command("score")
@@ -111,7 +111,7 @@ def score_cmd(
                                   "of one per trajectory (traj, return)."),
 ) -> None:
     """Score trajectories with a reward tree: predicted return per trajectory, or reward per step."""
-    from jetx.trainer.reward.tabular import score_command
+    from jetx.commands.fit import score_command
 
     score_command(tree, trajectories, out, per_step)
 
@@ -132,11 +132,11 @@ def query_cmd(
     split: str = typer.Option("0-1", "--split", help="Split criterion of the trees a strategy fits: 0-1 or var."),
     sign: str = typer.Option("positive", "--sign", help="Sign of the return estimates of those trees."),
     annotator: Optional[str] = typer.Option(None, "--annotator", help="Learn from this annotator's answers only."),
-    recipe: str = typer.Option("paper", "--recipe", help="Recipe of the trees a strategy fits: paper or jetx "
-                               "(as jetx fit; jetx: better pairs, a slower fit)."),
+    recipe: str = typer.Option("jetx", "--recipe", help="Recipe of the trees a strategy fits: jetx (default) or "
+                               "paper (as jetx fit; jetx: better pairs, a slower fit)."),
 ) -> None:
     """Print the next pairs of logged flights to ask an expert about (a,b,why as CSV), skipping answered ones."""
-    from jetx.trainer.commands.query import query_command
+    from jetx.commands.query import query_command
 
     query_command(trajectories, preferences, n, strategy, out, seed, features, split, sign, annotator, recipe)
 
@@ -171,10 +171,10 @@ def pretrain_cmd(
     ),
 ) -> None:
     """Pretrain the PETS dynamics ensemble of a task on uniform-random transitions."""
-    from jetx.trainer.pets.pretrain import pretrain_command
+    from jetx.commands.pretrain import pretrain_command
 
-    typer.echo(pretrain_command(task, transitions, steps, batch, out, data, deterministic, patience, seed,
-                                max_minutes, threads, init, activation))
+    pretrain_command(task, transitions, steps, batch, out, data, deterministic, patience, seed, max_minutes, threads,
+                     init, activation)
 
 
 # --- online learning: train / eval / runs ---------------------------------------------------------
@@ -183,8 +183,8 @@ def pretrain_cmd(
 @app.command("train")
 def train_cmd(
     task: Optional[str] = typer.Option(None, "--task", help="follow, chase or land (default chase)."),
-    model: Optional[str] = typer.Option(None, "--model", help="tree (the paper's 0-1 tree), tree-var (variance "
-                                        "baseline), tree-var-01, tree-jetx (jetx's recipe), nn or oracle (default tree)."),
+    model: Optional[str] = typer.Option(None, "--model", help="tree-jetx (jetx's recipe, the default), tree (the "
+                                        "paper's 0-1 tree), tree-var (variance baseline), tree-var-01, nn or oracle."),
     episodes: Optional[int] = typer.Option(None, "--episodes", min=1, max=MAX_EPISODES, help="Online episodes N_max (default 200)."),
     prefs: Optional[int] = typer.Option(None, "--prefs", min=0, max=MAX_PREFS, help="Preference budget K_max (default 1000)."),
     seed: Optional[int] = typer.Option(None, "--seed", min=0, max=SEED_MAX, help="Run seed (default 0)."),
@@ -193,10 +193,10 @@ def train_cmd(
     beta: Optional[float] = typer.Option(None, "--beta", help="Oracle Bradley-Terry temperature (default 0)."),
     gamma: Optional[float] = typer.Option(None, "--gamma", help="Oracle myopic discount (default 1)."),
     epsilon: Optional[float] = typer.Option(None, "--epsilon", help="Oracle mistake probability (default 0)."),
-    alpha: Optional[float] = typer.Option(None, "--alpha", help="Tree size penalty per leaf (default 0.0025; "
-                                          "tree-var 0.005 on its cross-entropy; not for tree-jetx)."),
+    alpha: Optional[float] = typer.Option(None, "--alpha", help="Paper recipes: tree size penalty per leaf "
+                                          "(default 0.0025; tree-var 0.005 on its cross-entropy)."),
     max_leaves: Optional[int] = typer.Option(None, "--max-leaves", min=1, max=MAX_LEAVES,
-                                             help="Tree size limit (default 100; tree-jetx 30)."),
+                                             help="Tree size limit (default tree-jetx 30, paper recipes 100)."),
     dynamics: Optional[str] = typer.Option(
         None, "--dynamics", help="Dynamics weights from jetx pretrain --out (default: the task's shipped ones)."),
     config: Optional[str] = typer.Option(
@@ -211,13 +211,12 @@ def train_cmd(
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar or summary."),
 ) -> None:
     """Learn a reward model online from oracle preferences with a PETS agent (no options: a short demo)."""
-    from jetx.label.human import HumanAnnotator
-    from jetx.trainer.commands.train import train_command
+    from jetx.commands.training import train_command
 
     overrides = dict(task=task, model=model, episodes=episodes, prefs=prefs, seed=seed, beta=beta, gamma=gamma,
                      epsilon=epsilon, alpha=alpha, max_leaves=max_leaves, dynamics=dynamics, annotator=annotator,
                      query=query)
-    train_command(run, resume_dir, overrides, quiet, config_file=config, people=HumanAnnotator)
+    train_command(run, resume_dir, overrides, quiet, config_file=config)
 
 
 @app.command("eval")
@@ -229,7 +228,7 @@ def eval_cmd(
                                "the run's reference rollouts (same numbers, slower)."),
 ) -> None:
     """Oracle regret ratio of a run's final reward model: (oracle - model) / (oracle - random) medians."""
-    from jetx.trainer.commands.train import eval_command
+    from jetx.commands.training import eval_command
 
     eval_command(run, rollouts, as_json, fresh)
 
@@ -240,7 +239,7 @@ def runs_cmd(
     as_json: bool = typer.Option(False, "--json", help="One JSON object per run."),
 ) -> None:
     """List runs with their state: task, model, episodes and preferences done, status, last metrics."""
-    from jetx.trainer.commands.train import runs_command
+    from jetx.commands.training import runs_command
 
     runs_command(folder, as_json)
 

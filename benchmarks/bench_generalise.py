@@ -16,12 +16,16 @@ Models: ``paper`` (the paper's 0-1 tree, `recipe="paper"`, return sign as the au
 negative for Land), ``var`` (the authors' variance baseline: variance growth, cross-entropy pruning),
 ``nn`` (the NN baseline, `NNRewardModel`, `--nn-updates` updates of 100 minibatches), ``linear``
 (Bradley-Terry on summed standardised features plus trajectory length, ridge 1e-4: the reference to
-reach) and ``jetx`` (`recipe="jetx"`). Conditions: ``base`` (1000 preferences, deterministic oracle),
+reach), ``jetx`` (jetx's recipe, `JetxRecipe()`: at most 2 slopes per leaf and 15 terms) and ``jetx-wide``
+(the recipe before those limits: up to 5 slopes per leaf, no term budget, leaves of 5 timesteps, no slope
+swaps). A jetx model name may add recipe settings after ``+``: ``jetx+max_terms=10``,
+``jetx-wide+max_slopes=2`` (integers, floats, ``None``, ``True``/``False``). Conditions: ``base`` (1000 preferences, deterministic oracle),
 ``noisy`` (1000 preferences, Bradley-Terry oracle with error rate 0.2) and ``small`` (250 preferences).
 Fit times are per fit, single-threaded (CPU seconds, and wall seconds of a loaded machine).
 
     python benchmarks/bench_generalise.py                      # 3 tasks x 5 seeds x 3 conditions
     python benchmarks/bench_generalise.py --tasks chase --seeds 2 --conditions base --models paper,jetx
+    python benchmarks/bench_generalise.py --conditions base --models jetx+max_terms=5,jetx+max_terms=10,jetx
 
 The last line is one JSON object: per condition, task and model the per-seed figures and summaries.
 """
@@ -44,7 +48,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks.heldout import heldout_split, pair_accuracy  # noqa: E402
 
 CONDITIONS = {"base": (1000, 0.0), "noisy": (1000, 0.2), "small": (250, 0.0)}
-MODELS = ("paper", "var", "nn", "linear", "jetx")
+MODELS = ("paper", "var", "nn", "linear", "jetx", "jetx-wide")
+# jetx's recipe as it was before the readability limits (docs/reward-trees.md, "A tree a pilot can read")
+JETX_WIDE = {"max_slopes": 5, "max_terms": None, "min_steps": 5, "slope_swaps": False}
 LINEAR_RIDGE = 1e-4
 
 
@@ -76,16 +82,31 @@ class LinearBT:
         return int(np.count_nonzero(self.w[:-1]))
 
 
-def tree_terms(tree) -> int:
-    """Splits plus slopes of linear leaves: the numbers a reader of the tree has to take in."""
-    return int(np.count_nonzero(tree.feature >= 0) + np.count_nonzero(tree.linear.feature >= 0))
+def _setting(text: str) -> object:
+    """A recipe setting from the command line: None, True/False, an integer or a float."""
+    if text in ("None", "True", "False"):
+        return {"None": None, "True": True, "False": False}[text]
+    try:
+        return int(text)
+    except ValueError:
+        return float(text)
+
+
+def jetx_recipe(name: str):
+    """The JetxRecipe of a model name: 'jetx' or 'jetx-wide', then optional '+setting=value' parts."""
+    from jetx.trainer.reward.recipes import JetxRecipe
+
+    base, *extra = name.split("+")
+    settings = dict(JETX_WIDE) if base == "jetx-wide" else {}
+    settings.update((k, _setting(v)) for k, v in (part.split("=", 1) for part in extra))
+    return JetxRecipe(return_sign="positive", **settings)
 
 
 def fit_model(name: str, task: str, d: dict, a: np.ndarray, b: np.ndarray, p: np.ndarray, seed: int,
               nn_updates: int):
     """Fit one model on the training part; returns (model with .predict, leaves or None)."""
     from jetx.trainer.reward.fit import PreferencePairs, TreeFitWarning, fit_reward_tree
-    from jetx.trainer.reward.recipes import JetxRecipe, PaperRecipe, task_return_sign
+    from jetx.trainer.reward.recipes import PaperRecipe, task_return_sign
 
     X, traj, names = d["X_train"], d["traj_train"], d["feature_names"]
     sign = task_return_sign(task)
@@ -99,8 +120,8 @@ def fit_model(name: str, task: str, d: dict, a: np.ndarray, b: np.ndarray, p: np
             tree = fit_reward_tree(X, traj, prefs, PaperRecipe(split="var", return_sign=sign), feature_names=names,
                                    rng=seed)
             return tree, tree.n_leaves
-        if name == "jetx":
-            tree = fit_reward_tree(X, traj, prefs, JetxRecipe(return_sign="positive"), feature_names=names, rng=seed)
+        if name.split("+")[0] in ("jetx", "jetx-wide"):
+            tree = fit_reward_tree(X, traj, prefs, jetx_recipe(name), feature_names=names, rng=seed)
             return tree, tree.n_leaves
     if name == "linear":
         return LinearBT().fit(X, traj, a, b, p), None
@@ -149,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
                     w0, c0 = time.perf_counter(), time.process_time()
                     model, leaves = fit_model(m, task, d, a, b, p, seed, args.nn_updates)
                     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
-                    terms = tree_terms(model) if leaves is not None else getattr(model, "n_terms", None)
+                    terms = model.n_terms if leaves is not None else getattr(model, "n_terms", None)
                     ids = np.unique(d["traj_test"])
                     G = np.bincount(np.searchsorted(ids, d["traj_test"]),
                                     weights=np.asarray(model.predict(d["X_test"]), dtype=np.float64))

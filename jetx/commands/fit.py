@@ -61,7 +61,8 @@ def fit_summary(tree: Any) -> str:
                 if "fallback" not in cv else f"{cv['moves']} moves of {order} growth kept by the BIC test (too "
                 "few preferences to cross-validate)")
         lines = [
-            f"reward tree (jetx recipe): {tree.n_leaves} leaves, {fi['n_linear']} of them linear ({size})",
+            f"reward tree (jetx recipe): {tree.n_leaves} leaves, {fi['n_linear']} of them linear, "
+            f"{tree.n_terms} terms ({size})",
             f"0-1 loss {fi['loss_01']:.4f} on {fi['n_strict']} strict preferences ({fi['n_ties']} ties)"
             + (f"; held-out 0-1 loss {cv['heldout_loss_01']:.4f}" if "heldout_loss_01" in cv else ""),
             f"return sign: learnt by the leaf fit (the rewards' level is fitted to the preferences); g for "

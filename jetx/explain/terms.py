@@ -16,6 +16,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from jetx.trainer.flight.features import feature_units
 from jetx.trainer.reward.tree import RewardTree, format_threshold
 
 
@@ -57,13 +58,6 @@ class SlopeTerm:
         return {"feature": self.feature, "slope": self.slope, "centre": self.centre, "low": self.low,
                 "high": self.high, "unit": self.unit, "span": self.span, "text": self.slope_text(),
                 "clip": self.clip_text()}
-
-
-def feature_units(names: Sequence[str]) -> dict[str, str]:
-    """Unit of each feature when `names` is jetx's own feature set (else {}: units unknown)."""
-    from jetx.trainer.flight.features import FEATURE_NAMES, FEATURE_UNITS
-
-    return dict(FEATURE_UNITS) if list(names) == list(FEATURE_NAMES) else {}
 
 
 def metres_per_unit(names: Sequence[str]) -> dict[str, float]:

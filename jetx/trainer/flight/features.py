@@ -70,6 +70,7 @@ from __future__ import annotations
 
 import math
 import sys
+from typing import Sequence
 
 import numpy as np
 
@@ -145,6 +146,11 @@ FEATURE_UNITS: dict[str, str] = {
         strict=True,
     )
 }
+
+
+def feature_units(names: Sequence[str]) -> dict[str, str]:
+    """Unit of each feature when `names` is jetx's own feature set (else {}: units unknown)."""
+    return dict(FEATURE_UNITS) if list(names) == list(FEATURE_NAMES) else {}
 
 _TWO_PI = 2.0 * math.pi
 _TINY = 1e-30  # added under square roots: finite values and gradients at zero length (float32-safe)

@@ -1,18 +1,24 @@
-"""Plain-text export of a reward tree: indented rules, one line per node (reads `RewardTree` only)."""
+"""Plain-text export of a reward tree: indented rules, one line per node (reads `RewardTree` only, and the
+units of jetx's features)."""
 
 from __future__ import annotations
 
+from jetx.trainer.flight.features import feature_units
 from jetx.trainer.reward.tree import RewardTree, format_threshold
 
 
 def leaf_text(tree: RewardTree, leaf: int, digits: int = 3) -> str:
-    """A leaf's reward in one line: '+2.100', or for a linear leaf '= 2.1 - 0.03 x dist (dist 20..80)'
-    (the ranges the features are clipped to in parentheses)."""
+    """A leaf's reward in one line: '+2.100', or for a linear leaf
+    '= 2.1 - 0.03 x dist  (dist in u, clipped to 20..80)': each slope is per unit of its feature, in the
+    feature's own unit (jetx's feature set; other feature sets print no unit), and the feature is clipped
+    to the range given (the leaf's training range) before it is multiplied."""
     clips = tree.leaf_clips(leaf)
     if not clips:
         return tree.leaf_formula(leaf, digits)
-    ranges = ", ".join(f"{name} {format_threshold(lo)}..{format_threshold(hi)}" for name, lo, hi in clips)
-    return f"= {tree.leaf_formula(leaf, digits)} ({ranges})"
+    units = feature_units(tree.feature_names)
+    ranges = "; ".join(f"{name}{f' in {units[name]}' if name in units else ''}, clipped to "
+                       f"{format_threshold(lo)}..{format_threshold(hi)}" for name, lo, hi in clips)
+    return f"= {tree.leaf_formula(leaf, digits)}  ({ranges})"
 
 
 def export_text(tree: RewardTree, reward_digits: int = 3, show_counts: bool = True) -> str:

@@ -56,12 +56,13 @@ already rules them out are skipped (exact branch-and-bound). The kernels are num
 (`jetx.trainer.reward.kernels`, which explains the choice over torch).
 
 **jetx's recipe** (`JetxRecipe`): the tree is a model of the preferences themselves. Leaf rewards are
-constants or linear in up to five features of the leaf, all fitted jointly by ridge Bradley-Terry on
+constants or linear in at most two features of the leaf, all fitted jointly by ridge Bradley-Terry on
 the predicted returns; growth (`criteria.bradley_terry`) adds the slope or split that most lowers
 that loss, in one of two orders: greedy, or linear first (a split only once no leaf can take a slope
-that lowers the loss). The order and the number of moves are chosen by 5-fold cross-validation over
-the preferences (held-out 0-1 loss; too few preferences fall back to a BIC test on the linear-first
-path, with a warning); at most 30 leaves. Rewards are then scaled so the training returns have the
+that lowers the loss), among the moves a budget of 15 terms (splits plus slopes) still affords, and
+swaps a full leaf's slope for a better feature when that lowers the loss. The order and the number of
+moves are chosen by 5-fold cross-validation over the preferences (held-out 0-1 loss; too few
+preferences fall back to a BIC test on the linear-first path, with a warning); at most 30 leaves. Rewards are then scaled so the training returns have the
 paper's spread (std = mean length). Return estimates g are still computed (ridge Bradley-Terry) for
 provenance and explanations only.
 

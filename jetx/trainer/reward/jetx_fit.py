@@ -37,8 +37,10 @@ def _standardised(X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def _bt_path(data: FitData, recipe: JetxRecipe, ia: np.ndarray, ib: np.ndarray, p: np.ndarray, n_moves: int,
              order: str, on_move: Callable[[int, BradleyTerryGrowth], bool] | None = None) -> Path:
     """Grow by `BradleyTerryGrowth` on the preferences (ia, ib, p) for at most `n_moves` moves, in growth
-    `order` ("linear_first" or "greedy", see `JetxRecipe.orders`).
+    `order` ("linear_first" or "greedy", see `JetxRecipe.orders`), within the recipe's term budget.
 
+    Each move adds terms (a slope one, a split one plus the slopes its leaf hands on to the second child);
+    only moves the budget still affords are considered, and growth ends when none is left.
     `on_move(t, crit)` is called after move t (and with t = 0 before any) and may return False to stop.
     """
     Z, _, _ = _standardised(data.Xu)
@@ -50,24 +52,36 @@ def _bt_path(data: FitData, recipe: JetxRecipe, ia: np.ndarray, ib: np.ndarray, 
     moves: list[dict[str, Any]] = []
     if on_move is not None and on_move(0, crit) is False:
         return grower, crit, moves
+    terms = 0
     for t in range(1, n_moves + 1):
-        slope = crit.best_slope(grower)
-        split = None if (slope is not None and order == "linear_first") else crit.best_split(grower)
+        left = np.inf if recipe.max_terms is None else recipe.max_terms - terms
+        slope = crit.best_slope(grower) if left >= 1 else None
+        affordable = [n for n in grower.leaves if 1 + crit.n_slopes(n) <= left]
+        split = None if (slope is not None and order == "linear_first") else crit.best_split(grower, affordable)
         if split is None and slope is None:
             break
         if slope is None or (split is not None and split[0] >= slope[0]):
             gain, node, f, pos = split
+            terms += 1 + crit.n_slopes(node)
             thr = grower.threshold_at(node, f, pos)
             grower.split(node, f, thr)
             moves.append({"move": "split", "node": int(node), "feature": int(f), "threshold": thr, "gain": gain})
         else:
             gain, node, f = slope
+            terms += 1
             crit.add_slope(grower, node, f)
             moves.append({"move": "slope", "node": int(node), "feature": int(f), "gain": gain})
-        moves[-1].update(n_leaves=len(grower.leaves), loss=crit.loss())
+        swaps = crit.swap_slopes(grower) if recipe.slope_swaps else 0
+        moves[-1].update(n_leaves=len(grower.leaves), loss=crit.loss(), terms=terms, swaps=swaps)
         if on_move is not None and on_move(t, crit) is False:
             break
     return grower, crit, moves
+
+
+def _max_moves(recipe: JetxRecipe) -> int:
+    """The most moves a path can make: every split adds a leaf, and every move at least one term."""
+    most = 2 * recipe.max_leaves - 1
+    return most if recipe.max_terms is None else min(most, recipe.max_terms)
 
 
 def _cross_validate(data: FitData, recipe: JetxRecipe, fold: np.ndarray, order: str) -> dict[str, Any]:
@@ -79,7 +93,7 @@ def _cross_validate(data: FitData, recipe: JetxRecipe, fold: np.ndarray, order: 
     stops `patience` moves after its best, and its last loss carries on. Ties go to fewer moves.
     """
     folds = int(fold.max()) + 1
-    max_moves = 2 * recipe.max_leaves - 1
+    max_moves = _max_moves(recipe)
     curves = np.full((folds, max_moves + 1), np.nan)
     for j in range(folds):
         train, held = fold != j, fold == j
@@ -121,7 +135,7 @@ def _grow_chosen(data: FitData, recipe: JetxRecipe, rng: np.random.Generator,
     returns (path, the choice for fit_info["cv"], seconds spent choosing)."""
     folds = recipe.folds
     n_strict = int(np.sum(data.p != 0.5))
-    all_moves = 2 * recipe.max_leaves - 1
+    all_moves = _max_moves(recipe)
     t0 = time.perf_counter()
     if n_strict >= CV_MIN_STRICT_PER_FOLD * folds:
         fold = rng.permutation(len(data.p)) % folds  # the same folds for every growth order
@@ -213,6 +227,7 @@ def fit_jetx(data: FitData, names: list[str], recipe: JetxRecipe, rng: np.random
         "n_leaves": int(tree.n_leaves),
         "n_leaves_grown": int(tree.n_leaves),
         "n_linear": int(np.sum(np.any(lin.feature >= 0, axis=1))),
+        "n_terms": tree.n_terms,
         "cv": cv,
         "moves": [{**mv, "feature": names[mv["feature"]]} for mv in moves],
         "growth": [{"node": mv["node"], "feature": names[mv["feature"]], "threshold": mv["threshold"],

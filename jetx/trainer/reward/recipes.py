@@ -116,7 +116,8 @@ class JetxRecipe:
     """jetx's recipe: the tree as a model of the preferences (docs/reward-trees.md, "jetx recipe").
 
     Every default is jetx's own tuning on held-out flights (docs/reward-trees.md, "Held-out protocol and
-    results" and "What won, what lost").
+    results", "What won, what lost" and "A tree a pilot can read"). The defaults make a readable tree:
+    at most `max_slopes` = 2 slopes per leaf and `max_terms` = 15 terms in all.
 
     Attributes:
         max_leaves: leaf limit (readable trees).
@@ -126,7 +127,13 @@ class JetxRecipe:
         lam: regulariser of the split search's score statistic.
         min_steps: fewest training timesteps in a leaf.
         patience: a fold stops growing this many moves after its best held-out loss.
-        max_slopes: linear terms per leaf (reward = a + b1 x1 + ... + b5 x5, one line).
+        max_slopes: linear terms per leaf (reward = a + b1 x1 + b2 x2, one line).
+        max_terms: budget of the whole tree in terms, splits plus slopes (a split of a leaf with s slopes
+            costs 1 + s: both children keep them); growth makes only moves the budget affords, so every
+            size cross-validation can pick stays within it. None: no budget.
+        slope_swaps: after every move, swap a slope of a full leaf for a better feature while that lowers
+            the training loss (`BradleyTerryGrowth.swap_slopes`): with few slopes per leaf, the first
+            greedy picks are often not the best pair.
         orders: growth orders cross-validated against each other on the same folds, the lower held-out
             loss winning (ties: the first). "linear_first": a split only once no leaf can take a slope
             that lowers the loss; "greedy": the split or slope that most lowers it. Additive rewards
@@ -141,9 +148,11 @@ class JetxRecipe:
     folds: int = 5
     ridge: float = 1e-2
     lam: float = 1e-3
-    min_steps: int = 5
+    min_steps: int = 50
     patience: int = 4
-    max_slopes: int = 5
+    max_slopes: int = 2
+    max_terms: int | None = 15
+    slope_swaps: bool = True
     orders: tuple[str, ...] = GROWTH_ORDERS
     return_sign: str = "auto"
 
@@ -159,6 +168,11 @@ class JetxRecipe:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise JetxError(f"{name} must be a positive integer, got {value}")
+        if self.max_terms is not None and (isinstance(self.max_terms, bool) or not isinstance(self.max_terms, int)
+                                           or self.max_terms < 0):
+            raise JetxError(f"max_terms must be an integer >= 0 or None, got {self.max_terms}")
+        if not isinstance(self.slope_swaps, bool):
+            raise JetxError(f"slope_swaps must be true or false, got {self.slope_swaps!r}")
         object.__setattr__(self, "orders", tuple(self.orders))
         if not self.orders or any(o not in GROWTH_ORDERS for o in self.orders):
             raise JetxError(f"orders must be some of {', '.join(GROWTH_ORDERS)}, got {self.orders}")

@@ -253,6 +253,11 @@ class RewardTree:
         """Number of leaves L."""
         return int(np.sum(self.feature < 0))
 
+    @property
+    def n_terms(self) -> int:
+        """Splits plus the slopes of linear leaves: the numbers a reader takes in beside the leaf levels."""
+        return int(np.sum(self.feature >= 0) + np.sum(self.linear.feature >= 0))
+
     def is_leaf(self, node: int) -> bool:
         """Whether node id `node` is a leaf."""
         return bool(self.feature[node] < 0)

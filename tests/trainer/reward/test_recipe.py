@@ -176,9 +176,10 @@ def _order_problem(kind: str, seed: int = 0) -> tuple:
 @pytest.mark.parametrize("kind, order", [("additive", "linear_first"), ("band", "greedy")])
 def test_jetx_recipe_cross_validates_the_growth_order(kind: str, order: str) -> None:
     """Slopes first suit an additive reward, splits first a band; the held-out loss tells them apart
-    (measured: additive .014 against .032, band .042 against .244) and the fit is deterministic."""
+    (measured: additive .014 against .026, band .046 against .100) and the fit is deterministic."""
     X, traj, a, b, p = _order_problem(kind)
-    tree = fit_reward_tree(X, traj, PreferencePairs(a, b, p), "jetx", rng=0)
+    recipe = recipe_for("jetx", max_slopes=4)  # room for the four slopes of the additive reward
+    tree = fit_reward_tree(X, traj, PreferencePairs(a, b, p), recipe, rng=0)
     cv = tree.fit_info["cv"]
     assert set(cv["by_order"]) == {"linear_first", "greedy"}
     other = "greedy" if order == "linear_first" else "linear_first"
@@ -188,7 +189,7 @@ def test_jetx_recipe_cross_validates_the_growth_order(kind: str, order: str) -> 
         assert tree.n_leaves == 1 and all(m["move"] == "slope" for m in tree.fit_info["moves"])
     else:
         assert tree.fit_info["moves"][0]["move"] == "split" and tree.fit_info["moves"][0]["feature"] == "x0"
-    again = fit_reward_tree(X, traj, PreferencePairs(a, b, p), "jetx", rng=0)
+    again = fit_reward_tree(X, traj, PreferencePairs(a, b, p), recipe, rng=0)
     without_info = [{k: v for k, v in json.loads(t.to_json()).items() if k != "fit_info"} for t in (tree, again)]
     assert without_info[0] == without_info[1] and again.fit_info["cv"] == cv  # fit_info differs in timings
 

@@ -123,7 +123,7 @@ def test_linear_leaves_predict_clip_and_round_trip():
     assert tree.leaf_formula(2) == "-32 + 0.5 x alt + 0.2 x dist"
     assert tree.leaf_clips(3) == [("dist", 43.3, 80.0)] and tree.leaf_clips(1) == []
     assert tree.leaf_reward_range(3) == pytest.approx((-1.5, 2.17))
-    assert "leaf 3: reward = 6.5 - 0.1 x dist (dist 43.3..80)" in export_text(tree)
+    assert "leaf 3: reward = 6.5 - 0.1 x dist  (dist, clipped to 43.3..80)" in export_text(tree)
     text = tree.to_json()
     assert json.loads(text)["linear"]["feature"] == [[-1, -1], [-1, -1], [-1, -1], [1, 0], [0, -1]]
     again = RewardTree.from_json(text)
@@ -136,6 +136,19 @@ def test_bad_linear_leaves_are_rejected():
     lin.feature[0, 0], lin.slope[0, 0] = 1, 1.0  # an internal node
     with pytest.raises(JetxError, match="only leaves may be linear"):
         RewardTree(t.feature_names, t.feature, t.threshold, t.left, t.right, t.value, linear=lin)
+
+
+def test_export_text_gives_each_slope_its_feature_unit_and_clip_range():
+    from jetx.trainer.flight.features import FEATURE_INDEX, FEATURE_NAMES
+
+    lin = LinearLeaves.constant(1, 2)
+    lin.feature[0] = [FEATURE_INDEX["dist"], FEATURE_INDEX["abs_roll"]]
+    lin.slope[0], lin.centre[0] = [-0.02, -0.5], [50.0, 0.5]
+    lin.low[0], lin.high[0] = [4.0, 0.0], [290.0, 3.14]
+    tree = RewardTree(FEATURE_NAMES, np.array([-1]), np.array([np.nan]), np.array([-1]), np.array([-1]),
+                      np.array([1.0]), linear=lin)
+    assert export_text(tree) == ("leaf 1: reward = 2.25 - 0.02 x dist - 0.5 x abs_roll  "
+                                 "(dist in u, clipped to 4..290; abs_roll in rad, clipped to 0..3.14)")
 
 
 def test_export_text_prints_indented_rules_with_counts():

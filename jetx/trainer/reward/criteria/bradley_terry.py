@@ -120,12 +120,17 @@ class BradleyTerryGrowth:
         q = 0.5 * (1.0 + np.tanh(0.5 * d))
         return d, (self.ia, self.ib, q - self.p, q * (1.0 - q), self.tp_ptr, self.tp_idx)
 
-    def best_split(self, grower: GrowerState) -> tuple[float, int, int, int] | None:
-        """The split with the largest exact loss decrease: (decrease, node, feature, position), or None."""
+    def best_split(self, grower: GrowerState, leaves: list[int] | None = None) -> tuple[float, int, int, int] | None:
+        """The split with the largest exact loss decrease: (decrease, node, feature, position), or None.
+
+        `leaves`: the leaves that may be split (default: all), e.g. those a term budget can still afford.
+        """
         if len(grower.leaves) >= grower.capacity // 2 + 1:
             return None
+        leaves = np.asarray(grower.leaves if leaves is None else leaves, dtype=np.int64)
+        if len(leaves) == 0:
+            return None
         d0, prefs = self._weights()
-        leaves = np.asarray(grower.leaves, dtype=np.int64)
         gain, feat, pos = split_scores(grower.Xt, grower.order, grower.step_traj, leaves, grower.seg_start,
                                        grower.seg_end, prefs, self.lam, self.min_steps)
         best: tuple[float, int, int, int] | None = None
@@ -159,6 +164,44 @@ class BradleyTerryGrowth:
             if dec > 0 and (best is None or dec > best[0]):
                 best = (float(dec), int(node), int(feat))
         return best
+
+    def n_slopes(self, node: int) -> int:
+        """Linear terms of node `node`'s reward."""
+        return int(np.count_nonzero(self.f[node] >= 0))
+
+    def swap_slopes(self, grower: GrowerState) -> int:
+        """Replace slope features of full leaves by better ones while that lowers the loss; the swaps made.
+
+        Greedy growth picks a leaf's slopes one at a time and a split hands them on to both children, so
+        with few slopes per leaf an early pick (a good first proxy) can hold a slot that another feature
+        fills better once the rest are in. For each slope of each leaf holding `max_slopes` of them: drop
+        it, refit, take the best other feature by the score statistic, refit, and keep the swap only if
+        the penalised loss went down (otherwise everything is put back). Terms stay the same.
+        """
+        swaps = 0
+        for node in list(grower.leaves):
+            if self.n_slopes(node) < self.max_slopes:
+                continue
+            for j in np.flatnonzero(self.f[node] >= 0):
+                before = self.loss()
+                saved = {k: getattr(self, k).copy() for k in ("a", "b", "f", "S", "G")}
+                dropped = int(self.f[node, j])
+                self.f[node, j], self.b[node, j], self.S[:, node, j] = -1, 0.0, 0.0
+                self.refit(grower)
+                _, prefs = self._weights()
+                steps = grower.order[0, grower.seg_start[node]: grower.seg_end[node]]
+                allowed = self.slopable.copy()
+                allowed[self.f[node][self.f[node] >= 0]] = False
+                allowed[dropped] = False
+                feat = slope_score(self.Z, steps, grower.step_traj, prefs, self.lam, allowed)
+                if feat >= 0:
+                    self.add_slope(grower, node, int(feat))
+                    if self.loss() < before - NEWTON_TOL:
+                        swaps += 1
+                        continue
+                for k, v in saved.items():  # the state before the trial, refit included
+                    setattr(self, k, v)
+        return swaps
 
     def add_slope(self, grower: GrowerState, node: int, feature: int) -> None:
         """Add `feature` to the linear terms of leaf `node` (slope 0 to start) and refit."""

@@ -39,8 +39,9 @@ def test_overrides_replace_settings_and_none_is_not_given() -> None:
     r = recipe_for("paper", split="var", alpha=None, max_leaves=12, return_sign="auto")
     assert r == PaperRecipe(split="var", max_leaves=12, return_sign="auto") and r.prune_loss == "ce"
     assert recipe_for("jetx", folds=3, max_leaves=None).folds == 3
-    assert JetxRecipe().settings() == {"max_leaves": 30, "folds": 5, "ridge": 1e-2, "lam": 1e-3, "min_steps": 5,
-                                       "patience": 4, "max_slopes": 5, "orders": ("linear_first", "greedy")}
+    assert JetxRecipe().settings() == {"max_leaves": 30, "folds": 5, "ridge": 1e-2, "lam": 1e-3, "min_steps": 50,
+                                       "patience": 4, "max_slopes": 2, "max_terms": 15, "slope_swaps": True,
+                                       "orders": ("linear_first", "greedy")}
 
 
 @pytest.mark.parametrize("name, overrides, message", [

@@ -37,7 +37,8 @@ def test_fit_and_score_end_to_end(tmp_path, run_cli) -> None:
     tree = RewardTree.load(str(out))
     assert f"{tree.n_leaves} leaves" in stdout and "0-1 loss" in stdout and "time" in stdout
     assert "ignored non-numeric columns: task" in stdout
-    assert "leaf 1: reward" in stdout and " < " in stdout  # the indented rules
+    # the rules: 96 timesteps allow no split of 50 + 50, so one linear leaf with its clip range
+    assert "leaf 1: reward = " in stdout and "alt, clipped to " in stdout
     assert tree.feature_names == ["alt", "dist", "speed"]
     assert tree.fit_info["loss_01"] <= 0.1
 

@@ -77,8 +77,9 @@ def fit_cmd(
     preferences: Path = typer.Option(..., "--preferences", help="Preferences CSV or Parquet: columns a, b, p "
                                      "(P(a preferred to b); 0.5 = tie) and optionally annotator."),
     out: Path = typer.Option(..., "--out", help="Where to write the tree JSON."),
-    recipe: str = typer.Option("jetx", "--recipe", help="jetx (jetx's own: Bradley-Terry growth, linear leaves, "
-                               "size by cross-validation; best on unseen flights) or paper (the paper's, exactly); "
+    recipe: str = typer.Option("jetx", "--recipe", help="jetx (jetx's own: Bradley-Terry growth, leaves linear in "
+                               "at most 2 features, at most 15 terms, size by cross-validation) or paper (the "
+                               "paper's, exactly); "
                                "or a model name of jetx train (tree, tree-var, tree-var-01, tree-jetx)."),
     split: Optional[str] = typer.Option(None, "--split", help="Paper recipe: growth criterion 0-1 (default) or "
                                         "var (CART baseline, pruned on cross-entropy)."),

@@ -35,7 +35,7 @@ CONFIG_KEY = "train"  # the run store's config holds {"train": asdict(TrainConfi
 @dataclass(frozen=True)
 class TrainConfig:
     """Everything that determines a run. Defaults are the paper's (sections cited per field), except the
-    model: jetx's recipe, the best on unseen flights (docs/reward-trees.md).
+    model: jetx's readable recipe (docs/reward-trees.md, "A tree a pilot can read").
 
     Attributes:
         task: 'follow', 'chase' or 'land' (section "Aircraft Handling Environment, Tasks and Oracles").

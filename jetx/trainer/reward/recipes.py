@@ -8,9 +8,10 @@ traj, prefs, recipe)` fits it. `RECIPES` names every recipe jetx offers, under t
 a recipe, and refuses an option that does not belong to it, for the command line, `TrainConfig`, the
 sweeps, the query strategies and the experts' trees alike.
 
-**One default** (`DEFAULT_RECIPE`): jetx's recipe, the best on unseen flights (docs/reward-trees.md,
-"jetx recipe"), for `jetx fit`, `jetx train`, `jetx query` and the Python API; the paper's is one name
-away (``paper`` / ``tree``).
+**One default** (`DEFAULT_RECIPE`): jetx's recipe, readable (at most 2 slopes per leaf, 15 terms) and
+above the paper's and the linear model on unseen Follow and Chase flights (docs/reward-trees.md, "A
+tree a pilot can read"), for `jetx fit`, `jetx train`, `jetx query` and the Python API; the paper's is
+one name away (``paper`` / ``tree``).
 
 This module imports no fitting code, so the loop and the command line can name recipes without numba's
 start-up.

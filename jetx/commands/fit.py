@@ -61,7 +61,8 @@ def fit_summary(tree: Any) -> str:
                 if "fallback" not in cv else f"{cv['moves']} moves of {order} growth kept by the BIC test (too "
                 "few preferences to cross-validate)")
         lines = [
-            f"reward tree (jetx recipe): {tree.n_leaves} leaves, {fi['n_linear']} of them linear ({size})",
+            f"reward tree (jetx recipe): {_count(tree.n_leaves, 'leaf', 'leaves')}, {fi['n_linear']} of them "
+            f"linear, {_count(tree.n_terms, 'term', 'terms')} ({size})",
             f"0-1 loss {fi['loss_01']:.4f} on {fi['n_strict']} strict preferences ({fi['n_ties']} ties)"
             + (f"; held-out 0-1 loss {cv['heldout_loss_01']:.4f}" if "heldout_loss_01" in cv else ""),
             f"return sign: learnt by the leaf fit (the rewards' level is fitted to the preferences); g for "
@@ -70,7 +71,7 @@ def fit_summary(tree: Any) -> str:
         timing = f"cross-validation {tm['cv_s']:.3f}, growth {tm['growth_s']:.3f}, tree {tm['build_s']:.3f}"
     else:
         lines = [
-            f"reward tree ({fi['split']} split, paper recipe): {tree.n_leaves} leaves "
+            f"reward tree ({fi['split']} split, paper recipe): {_count(tree.n_leaves, 'leaf', 'leaves')} "
             f"(grown to {fi['n_leaves_grown']}, pruned on {fi['prune']} loss with alpha {fi['alpha']:g})",
             f"0-1 loss {fi['loss_01']:.4f} on {fi['n_strict']} strict preferences "
             f"({fi['n_ties']} ties used for return estimation only); grown tree {fi['loss_01_grown']:.4f}",
@@ -105,3 +106,8 @@ def score_command(tree_path: str | Path, trajectories: str | Path, out: str | Pa
 
     tree = RewardTree.load(str(tree_path))
     tabular.write_rows(tabular.score_file(tree, str(tree_path), trajectories, per_step), out)
+
+
+def _count(n: int, one: str, many: str) -> str:
+    """'1 leaf', '3 leaves'."""
+    return f"{n} {one if n == 1 else many}"

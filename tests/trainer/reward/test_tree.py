@@ -138,6 +138,20 @@ def test_bad_linear_leaves_are_rejected():
         RewardTree(t.feature_names, t.feature, t.threshold, t.left, t.right, t.value, linear=lin)
 
 
+def test_export_text_gives_each_slope_its_feature_unit_and_clip_range():
+    from jetx.trainer.flight.features import FEATURE_INDEX, FEATURE_NAMES
+
+    lin = LinearLeaves.constant(1, 2)
+    lin.feature[0] = [FEATURE_INDEX["dist"], FEATURE_INDEX["abs_roll"]]
+    lin.slope[0], lin.centre[0] = [-0.02, -0.5], [50.0, 0.5]
+    lin.low[0], lin.high[0] = [4.0, 0.0], [290.0, 3.14]
+    tree = RewardTree(FEATURE_NAMES, np.array([-1]), np.array([np.nan]), np.array([-1]), np.array([-1]),
+                      np.array([1.0]), linear=lin)
+    assert export_text(tree).splitlines() == ["leaf 1: reward = 2.25 - 0.02 x dist - 0.5 x abs_roll",
+                                              "    dist: -0.02 per u, clipped to 4..290 u",
+                                              "    abs_roll: -0.5 per rad, clipped to 0..3.14 rad"]
+
+
 def test_export_text_prints_indented_rules_with_counts():
     text = export_text(small_tree())
     assert text.splitlines() == [

@@ -14,7 +14,7 @@ from typing import Optional
 import typer
 
 from jetx.errors import JetxError
-from jetx.limits import MAX_COUNT, MAX_EPISODES, MAX_LEAVES, MAX_PREFS, MAX_ROLLOUTS, SEED_MAX
+from jetx.limits import MAX_COUNT, MAX_EPISODES, MAX_LEAVES, MAX_PREFS, MAX_ROLLOUTS, SEED_MAX, TRAJ_ID_MAX
 
 app = typer.Typer(
     name="jetx",
@@ -357,8 +357,8 @@ def view_cmd(
     update: Optional[int] = typer.Option(None, "--update", help="Reward-tree update whose leaves to show (default last)."),
     host: str = typer.Option("127.0.0.1", "--host", help="Address to listen on (other than loopback: anyone who can reach it sees the run)."),
     port: int = typer.Option(8080, "--port", min=0, max=65535, help="Port to listen on (0: any free port)."),
-    traj: Optional[int] = typer.Option(None, "--traj", help="Trajectory to choose first (default: best oracle return)."),
-    leaf: Optional[int] = typer.Option(None, "--leaf", help="Start with only the trajectories visiting this leaf."),
+    traj: Optional[int] = typer.Option(None, "--traj", min=0, max=TRAJ_ID_MAX, help="Trajectory to choose first (default: best oracle return)."),
+    leaf: Optional[int] = typer.Option(None, "--leaf", min=1, max=MAX_LEAVES, help="Start with only the trajectories visiting this leaf."),
 ) -> None:
     """Serve a 3D web viewer of the run's flights, coloured by leaf or return, until Ctrl-C."""
     from jetx.commands.view import view_command
@@ -369,14 +369,14 @@ def view_cmd(
 @app.command("replay")
 def replay_cmd(
     run: Path = typer.Argument(..., help="A run folder (jetx train)."),
-    traj: list[int] = typer.Option(..., "--traj", help="Trajectory id to replay (repeatable)."),
+    traj: list[int] = typer.Option(..., "--traj", min=0, max=TRAJ_ID_MAX, help="Trajectory id to replay (repeatable)."),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output: .rrd (Rerun) or .acmi (Tacview)."),
     spawn: bool = typer.Option(False, "--spawn", help="Open the Rerun viewer (with --out X.rrd: also write it)."),
     update: Optional[int] = typer.Option(None, "--update", help="Reward-tree update whose leaves to show (default last)."),
-    rate: Optional[float] = typer.Option(None, "--rate", help="Pose samples per second, 0 < rate <= 1000 (default 10)."),
+    rate: Optional[float] = typer.Option(None, "--rate", help="Pose samples per second, 0.01 to 1000 (default 10)."),
     ref_lat: Optional[float] = typer.Option(None, "--ref-lat", help="Tacview: latitude of the local origin (default 54.0)."),
     ref_lon: Optional[float] = typer.Option(None, "--ref-lon", help="Tacview: longitude of the local origin (default 3.0)."),
-    ref_alt: Optional[float] = typer.Option(None, "--ref-alt", help="Tacview: ground altitude there, m (default 0)."),
+    ref_alt: Optional[float] = typer.Option(None, "--ref-alt", help="Tacview: ground altitude there, -1000 to 10000 m (default 0)."),
 ) -> None:
     """Write trajectories as a Rerun recording (.rrd, or --spawn) or a Tacview flight file (.acmi)."""
     from jetx.commands.view import replay_command

@@ -10,3 +10,7 @@ MAX_PREFS = 100_000_000     # preference budget of one run
 MAX_ROLLOUTS = 100_000      # evaluation episodes per agent (the paper's: 100)
 MAX_LEAVES = 10_000         # reward-tree leaf limit (the paper's: 100)
 MAX_COUNT = 100_000_000     # transitions collected or gradient steps taken by `jetx pretrain`
+
+# Web servers (`jetx view`, `jetx label`) and the 3D views.
+MAX_CONNECTIONS = 512       # browser connections one server takes at once (a page uses a few)
+TRAJ_ID_MAX = 2**63 - 1     # trajectory ids are SQLite integers (int64)

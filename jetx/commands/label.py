@@ -7,6 +7,7 @@ from typing import Sequence
 
 import typer
 
+from jetx import escape
 from jetx.commands.serving import serve_until_stopped
 from jetx.label.session import LabelSession
 
@@ -20,7 +21,7 @@ def label_command(run: Path, annotators: Sequence[str], host: str, port: int, mo
     """
     session = LabelSession(run, annotators, host=host, port=port, mode=mode, budget=budget,
                            require_token=require_token, query=query)
-    typer.echo(f"jetx label: {session.run_dir} ({mode} queue" + ("" if query == "random" else f", pairs by {query}")
+    typer.echo(f"jetx label: {escape.terminal(str(session.run_dir))} ({mode} queue" + ("" if query == "random" else f", pairs by {query}")
                + ("" if budget is None else f", budget {budget} answers each") + ")")
     for name, url in session.urls().items():
         typer.echo(f"  {name}: {url}")

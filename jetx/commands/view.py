@@ -7,6 +7,7 @@ from typing import Sequence
 
 import typer
 
+from jetx import escape
 from jetx.commands.serving import serve_until_stopped
 from jetx.viz.scene.acmi import Reference
 from jetx.viz.scene.replay import replay
@@ -24,9 +25,9 @@ def view_command(run: Path, update: int | None, host: str, port: int, traj: int 
     view = load_run_view(run, update=update)
     viewer = Viewer(view, host=host, port=port, traj=traj, leaf=leaf)
     if not is_loopback(host):
-        typer.echo(f"warning: the viewer listens on {host}:{viewer.port}; anyone who can reach this port can see "
+        typer.echo(f"warning: the viewer listens on {escape.terminal(host)}:{viewer.port}; anyone who can reach this port can see "
                    "the run (there is no authentication)", err=True)
-    typer.echo(f"jetx view: {view.run_dir} ({len(view.trajectories)} trajectories, {view.leaf_source}) at {viewer.url}")
+    typer.echo(f"jetx view: {escape.terminal(str(view.run_dir))} ({len(view.trajectories)} trajectories, {view.leaf_source}) at {viewer.url}")
     typer.echo(f"(a browser without a GPU renders faster at half resolution: {viewer.url}/?fixedDpr=0.5)")
     typer.echo("press Ctrl-C to stop")
     serve_until_stopped(viewer.stop)
@@ -45,4 +46,4 @@ def replay_command(run: Path, traj: Sequence[int], out: Path | None, spawn: bool
         ref = Reference(d.lat if ref_lat is None else ref_lat, d.lon if ref_lon is None else ref_lon,
                         d.alt if ref_alt is None else ref_alt)
     path = replay(run, traj, out=out, spawn=spawn, update=update, ref=ref, rate_hz=rate)
-    typer.echo(f"wrote {path}" if path is not None else "sent to the Rerun viewer")
+    typer.echo(f"wrote {escape.terminal(str(path))}" if path is not None else "sent to the Rerun viewer")

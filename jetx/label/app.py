@@ -28,6 +28,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
+from jetx import escape
 from jetx.errors import JetxError
 from jetx.label.pair_view import CAMERAS, LAYOUTS, PairScene
 from jetx.label.queue import Pair
@@ -42,10 +43,6 @@ SHORTCUTS = (("A", "A better"), ("B", "B better"), ("S", "about the same"), ("X"
 MIN_ANSWER_S = 1.0  # ignore an answer this soon after a pair appears: a double press, not a judgement
 CHOICES = {"A": 1.0, "B": 0.0, "same": 0.5}  # answer -> p, the probability that A is better
 WORDS = {1.0: "A better", 0.0: "B better", 0.5: "about the same"}
-
-
-def _md(text: str) -> str:
-    return text.replace("|", "\\|").replace("*", "\\*").replace("_", "\\_")
 
 
 class ScreenTime:
@@ -173,7 +170,8 @@ class LabelApp:
         gui = self.server.gui
         with contextlib.suppress(Exception):
             gui.configure_theme(control_width="large", show_share_button=False)
-        gui.add_markdown(f"**{self.annotator}** labels **{_md(self.run_dir.name)}** ({self.queue.task})  \n"
+        gui.add_markdown(f"**{escape.markdown(self.annotator)}** labels **{escape.markdown(self.run_dir.name)}** "
+                         f"({escape.markdown(self.queue.task)})  \n"
                          "Which flight handles the task better?")
         self._progress = gui.add_progress_bar(0.0, color="blue")
         self._progress_md = gui.add_markdown("")
@@ -237,7 +235,7 @@ class LabelApp:
             cmd.on_trigger(self.playback.guarded(lambda _, fn=fn: fn()))
 
     def _say(self, text: str) -> None:
-        self._msg_md.content = _md(text)
+        self._msg_md.content = escape.markdown(text)
 
     # -- queue and screen ----------------------------------------------------------------------------
 
@@ -287,10 +285,10 @@ class LabelApp:
                 try:
                     self._refresh()
                 except JetxError as exc:  # e.g. the run folder vanished: say so, keep serving
-                    self._status_md.content = f"**cannot read the run**: {_md(str(exc))}"
+                    self._status_md.content = f"**cannot read the run**: {escape.markdown(str(exc))}"
                 except Exception as exc:  # a transient SQLite hiccup must not kill the poller
                     if "locked" not in str(exc):
-                        self._status_md.content = f"**store error**: {_md(str(exc))}"
+                        self._status_md.content = f"**store error**: {escape.markdown(str(exc))}"
 
     # -- answering -----------------------------------------------------------------------------------
 

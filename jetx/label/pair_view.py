@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from jetx import escape
 from jetx.trainer.flight.trajectory import Trajectory
 from jetx.viz.scene.ground import add_ground
 from jetx.viz.scene.mesh import jet_mesh
@@ -152,10 +153,10 @@ class ShownPair:
     def details(self) -> str:
         """The ids behind A and B (markdown, for the collapsed "Details" folder)."""
         p = self.pair
-        ea = "" if self.a.episode is None else f" (episode {self.a.episode})"
-        eb = "" if self.b.episode is None else f" (episode {self.b.episode})"
+        ea = "" if self.a.episode is None else f" (episode {escape.markdown(str(self.a.episode))})"
+        eb = "" if self.b.episode is None else f" (episode {escape.markdown(str(self.b.episode))})"
         return (f"A = trajectory {p.a}{ea}, {self.a.length} s  \n"
-                f"B = trajectory {p.b}{eb}, {self.b.length} s  \nfrom: {p.source}")
+                f"B = trajectory {p.b}{eb}, {self.b.length} s  \nfrom: {escape.markdown(p.source)}")
 
 
 class PairScene:

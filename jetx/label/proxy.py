@@ -23,12 +23,12 @@ way in: with a token, nothing reaches a page without it.
 from __future__ import annotations
 
 import hmac
-import html
 import secrets
 from dataclasses import dataclass
 from typing import Callable
 from urllib.parse import parse_qs, quote, urlsplit
 
+from jetx import escape
 from jetx.web.net import http_url
 from jetx.web.proxy import Decision, GuardedProxy, html_page, http_response
 
@@ -121,6 +121,6 @@ class TokenProxy(GuardedProxy):
         return html_page(self.title, head, text)
 
     def _index(self, note: str) -> str:
-        links = "".join(f'<li><a href="/?annotator={quote(r.annotator)}">{html.escape(r.annotator)}</a></li>'
+        links = "".join(f'<li><a href="/?annotator={quote(r.annotator)}">{escape.html_text(r.annotator)}</a></li>'
                         for r in self.routes)
         return self._page(self.title, note) + f"<p>Label as:</p><ul>{links}</ul>"

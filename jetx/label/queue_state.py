@@ -14,6 +14,7 @@ import math
 from pathlib import Path
 from typing import Iterator
 
+from jetx import escape
 from jetx.errors import JetxError
 from jetx.label import answers as A
 from jetx.label.pair_view import traj_view
@@ -177,7 +178,8 @@ class QueueState:
         if on_screen is not None:
             status = "**which is better, A or B?**"
             if training and state is not None and state.loop_annotator not in (ANY_HUMAN, self.annotator):
-                status += f"  \n(training takes {state.loop_annotator}'s answers; yours are kept for comparison)"
+                status += (f"  \n(training takes {escape.markdown(state.loop_annotator)}'s answers; yours are kept "
+                           "for comparison)")
             return status
         if self.feeds_loop() and state is not None:
             pend = state.pending

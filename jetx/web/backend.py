@@ -11,24 +11,29 @@ socket never appears and `PrivateViser` raises instead of serving on an open por
 
 The backend's event loop also gets an exception handler (set where ``serve`` is made, inside that loop),
 so a browser message that viser accepts but cannot apply (a GUI value of the wrong type, say) costs one
-log line instead of a traceback.
+log line instead of a traceback, and a full file-descriptor table one line a minute
+(`jetx.web.log.ServerLog.repeated`).
+
+The private folder is removed by `stop` and, should the process end without it, at interpreter exit.
 """
 
 from __future__ import annotations
 
 import asyncio
+import atexit
 import contextlib
 import io
 import os
 import shutil
 import stat
-import sys
 import tempfile
 import threading
 from pathlib import Path
 from typing import Any, Callable
 
+from jetx import escape
 from jetx.errors import JetxError
+from jetx.web.log import ServerLog
 
 UNIX_PREFIX = "unix:"
 START_TIMEOUT_S = 60.0
@@ -63,8 +68,8 @@ def _install_unix_serve() -> None:
 
 def log_callback_error(name: str, exc: BaseException, log: Callable[[str], None] | None = None) -> None:
     """One log line for a GUI callback that failed on a browser event (instead of viser's traceback)."""
-    line = f"{name}: dropped a browser event the page could not apply ({exc.__class__.__name__}: {str(exc)[:200]})"
-    (log or (lambda s: print(s, file=sys.stderr, flush=True)))(line)
+    ServerLog(name, log)(f"dropped a browser event the page could not apply ({exc.__class__.__name__}: "
+                         f"{str(exc)[:200]})")
 
 
 class PrivateViser:
@@ -80,9 +85,10 @@ class PrivateViser:
         import viser
 
         self.name = name
-        self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
+        self.log = ServerLog(name, log)
         _install_unix_serve()
         self.folder = Path(tempfile.mkdtemp(prefix="jetx-web-"))  # mode 0700
+        atexit.register(self._remove_folder)
         self.socket_path = str(self.folder / "viser.sock")
         built: list[Any] = []
         failed: list[BaseException] = []
@@ -91,8 +97,8 @@ class PrivateViser:
         def build() -> None:
             try:
                 with contextlib.redirect_stdout(io.StringIO()):  # viser prints a banner of its own
-                    built.append(viser.ViserServer(host=UNIX_PREFIX + self.socket_path, port=0, label=label,
-                                                   verbose=False))
+                    built.append(viser.ViserServer(host=UNIX_PREFIX + self.socket_path, port=0,
+                                                   label=escape.printable(label), verbose=False))
             except BaseException as exc:  # handed to the caller's thread below
                 failed.append(exc)
 
@@ -110,9 +116,7 @@ class PrivateViser:
         self.server = built[0]
 
     def _loop_exception(self, loop: asyncio.AbstractEventLoop, context: dict[str, Any]) -> None:
-        exc = context.get("exception")
-        what = f"{exc.__class__.__name__}: {exc}" if exc is not None else context.get("message", "?")
-        self.log(f"{self.name}: dropped a browser message the page could not apply ({str(what)[:200]})")
+        self.log.loop_error(context, "dropped a browser message the page could not apply")
 
     def stop(self) -> None:
         """Stop the server and remove its socket folder."""
@@ -123,3 +127,4 @@ class PrivateViser:
     def _remove_folder(self) -> None:
         _LOOP_HANDLERS.pop(self.socket_path, None)
         shutil.rmtree(self.folder, ignore_errors=True)
+        atexit.unregister(self._remove_folder)

@@ -15,23 +15,21 @@ Both are recognisable from the request alone:
 
 from __future__ import annotations
 
-import ipaddress
 import socket
 from dataclasses import dataclass
 from urllib.parse import urlsplit
 
-from jetx.web.net import WILDCARD_HOSTS, is_loopback
+from jetx.web.net import WILDCARD_HOSTS, ip_literal, is_loopback
 
 
 def normalise_host(name: str) -> str:
-    """A host name or IP literal in one spelling: lower case, no brackets, no trailing dot, IPs compressed."""
+    """A host name or IP literal in one spelling: lower case, no brackets, no trailing dot, IPs compressed
+    (an IPv4-mapped IPv6 address as its IPv4 address)."""
     name = name.strip().lower().rstrip(".")
     if name.startswith("[") and name.endswith("]"):
         name = name[1:-1]
-    try:
-        return ipaddress.ip_address(name.split("%", 1)[0]).compressed
-    except ValueError:
-        return name
+    ip = ip_literal(name.split("%", 1)[0])
+    return name if ip is None else ip.compressed
 
 
 def split_host_port(value: str, default_port: int) -> tuple[str, int] | None:

@@ -17,20 +17,43 @@ WILDCARD_HOSTS = ("0.0.0.0", "::", "")
 _LOCAL_FOR_WILDCARD = {"0.0.0.0": "127.0.0.1", "::": "::1", "": "127.0.0.1"}
 
 
+def ip_literal(text: str) -> ipaddress.IPv4Address | ipaddress.IPv6Address | None:
+    """The address `text` spells (an IPv4-mapped IPv6 address as its IPv4 address: what a dual-stack
+    socket reports for an IPv4 peer), or None if it is not an IP literal."""
+    try:
+        ip = ipaddress.ip_address(text)
+    except ValueError:
+        return None
+    if isinstance(ip, ipaddress.IPv6Address) and ip.ipv4_mapped is not None:
+        return ip.ipv4_mapped
+    return ip
+
+
 def is_loopback(host: str) -> bool:
-    """Whether `host` names only this machine: an IP literal in 127.0.0.0/8 or ::1, 'localhost', or a name
-    every address of which is one of those (names are resolved; an IP literal never is)."""
+    """Whether `host` names only this machine: an IP literal in 127.0.0.0/8 or ::1 (or 127.x mapped into
+    IPv6), 'localhost', or a name every address of which is one of those (names are resolved; an IP
+    literal never is)."""
     if host == "localhost":
         return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        pass
+    ip = ip_literal(host)
+    if ip is not None:
+        return ip.is_loopback
     try:
         infos = socket.getaddrinfo(host, None)
     except (socket.gaierror, UnicodeError):
         return False
-    return all(ipaddress.ip_address(i[4][0]).is_loopback for i in infos)
+    return all(ip_literal(i[4][0]).is_loopback for i in infos)  # type: ignore[union-attr]
+
+
+def dual_stack(host: str) -> bool:
+    """Whether a server bound to `host` takes IPv6 and IPv4 connections on one socket: `::` on a system
+    that can (asyncio alone would bind `::` for IPv6 only, so the IPv4 URLs printed would not work)."""
+    return host == "::" and socket.has_dualstack_ipv6()
+
+
+def dual_stack_socket(port: int) -> socket.socket:
+    """A listening socket on [::]:`port` with IPV6_V6ONLY off (OSError if the port is taken)."""
+    return socket.create_server(("::", int(port)), family=socket.AF_INET6, dualstack_ipv6=True)
 
 
 def check_port_free(host: str, port: int) -> None:
@@ -40,6 +63,13 @@ def check_port_free(host: str, port: int) -> None:
     """
     if not 0 <= port <= 65535:
         raise JetxError(f"--port {port} is outside 0..65535")
+    if dual_stack(host):
+        try:
+            dual_stack_socket(port).close()
+        except OSError as exc:
+            why = "already in use" if exc.errno == 98 else exc.strerror
+            raise JetxError(f"cannot listen on [{host}]:{port}: {why} (pick another --port)") from None
+        return
     try:
         infos = socket.getaddrinfo(host or None, port, type=socket.SOCK_STREAM)
     except (socket.gaierror, UnicodeError) as exc:

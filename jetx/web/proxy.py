@@ -16,26 +16,51 @@ then on what the backend sends is copied as it is, while what the browser sends 
 message (`jetx.web.frames`): a malformed or unexpected message is dropped with one log line, a broken
 frame closes the connection with one log line.
 
+At most `connection_cap()` connections are served at once (`jetx.limits.MAX_CONNECTIONS`, fewer where
+the file-descriptor limit is low: each costs up to `FDS_PER_CONNECTION` descriptors); one more is
+answered 503 at once and closed. Were the descriptors to run out all the same, asyncio stops accepting
+for a second at a time, and the log says so once a minute (`jetx.web.log.ServerLog.repeated`), never a
+traceback per connection. Every log line is escaped for the terminal. ``--host ::`` listens on IPv6 and
+IPv4 alike (`jetx.web.net.dual_stack`).
+
 Limits, by design: there is no TLS, so off loopback use it on a network you trust.
 """
 
 from __future__ import annotations
 
 import asyncio
-import html
-import sys
+import resource
 import threading
 from dataclasses import dataclass
-from typing import Callable
+from typing import Any, Callable
 from urllib.parse import urlsplit
 
+from jetx import escape
 from jetx.errors import JetxError
+from jetx.limits import MAX_CONNECTIONS
 from jetx.web import frames
-from jetx.web.guard import Site
+from jetx.web.guard import Site, normalise_host
+from jetx.web.log import ServerLog
+from jetx.web.net import dual_stack, dual_stack_socket
 
 MAX_HEAD = 64 * 1024
 HEAD_TIMEOUT_S = 15.0
 HOP_HEADERS = ("connection", "keep-alive", "proxy-connection", "sec-websocket-extensions")
+# A proxied connection holds the browser's socket, the proxy's end of the backend's Unix socket and
+# viser's end of it (all in this process), plus a static file being served.
+FDS_PER_CONNECTION = 4
+FD_RESERVE = 64  # descriptors kept for everything else: the run store, viser's files, logs
+MIN_CONNECTIONS = 8
+
+
+def connection_cap() -> int:
+    """Connections a server takes at once: `MAX_CONNECTIONS`, or what this process's file-descriptor
+    limit (RLIMIT_NOFILE) leaves room for after `FD_RESERVE`, whichever is smaller (at least
+    `MIN_CONNECTIONS`)."""
+    soft, _ = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if soft == resource.RLIM_INFINITY:
+        return MAX_CONNECTIONS
+    return max(MIN_CONNECTIONS, min(MAX_CONNECTIONS, (int(soft) - FD_RESERVE) // FDS_PER_CONNECTION))
 
 
 def http_response(status: int, reason: str, body: str = "", headers: tuple[tuple[str, str], ...] = ()) -> bytes:
@@ -49,8 +74,8 @@ def http_response(status: int, reason: str, body: str = "", headers: tuple[tuple
 
 def html_page(title: str, head: str, text: str) -> str:
     """A minimal HTML page (everything escaped)."""
-    return (f"<!doctype html><title>{html.escape(title)}</title><h3>{html.escape(head)}</h3>"
-            f"<p>{html.escape(text)}</p>")
+    return (f"<!doctype html><title>{escape.html_text(title)}</title><h3>{escape.html_text(head)}</h3>"
+            f"<p>{escape.html_text(text)}</p>")
 
 
 @dataclass(frozen=True)
@@ -118,20 +143,34 @@ class GuardedProxy:
         title: shown on the small pages the proxy serves itself.
         name: the program named in log lines ('jetx view', 'jetx label').
         log: receives one line per refused request or dropped message (default: stderr).
+        max_connections: connections served at once (default `connection_cap()`).
     """
 
     def __init__(self, host: str, port: int, backend: str | None = None, title: str = "jetx",
-                 name: str = "jetx", log: Callable[[str], None] | None = None) -> None:
+                 name: str = "jetx", log: Callable[[str], None] | None = None,
+                 max_connections: int | None = None) -> None:
         self.host, self.port = host, int(port)
         self.backend = backend
         self.title, self.name = title, name
-        self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
+        self._log = ServerLog(name, log)
+        self.max_connections = connection_cap() if max_connections is None else int(max_connections)
+        self.open_connections = 0
         self.refused = 0  # requests turned away (tests and the log read it)
         self.dropped = 0  # browser websocket messages dropped
+        self.over_cap = 0  # connections answered 503 because `max_connections` were open
         self._loop: asyncio.AbstractEventLoop | None = None
         self._server: asyncio.base_events.Server | None = None
         self._thread: threading.Thread | None = None
         self._tasks: set[asyncio.Task] = set()
+
+    @property
+    def log(self) -> Callable[[str], None]:
+        """Where the log lines go (settable: tests collect them)."""
+        return self._log.sink
+
+    @log.setter
+    def log(self, sink: Callable[[str], None]) -> None:
+        self._log.sink = sink
 
     @property
     def site(self) -> Site:
@@ -169,10 +208,15 @@ class GuardedProxy:
 
         def run() -> None:
             loop = asyncio.new_event_loop()
+            loop.set_exception_handler(self._loop_exception)
             self._loop = loop
             try:
-                self._server = loop.run_until_complete(asyncio.start_server(
-                    self._handle, self.host or None, self.port, limit=MAX_HEAD, reuse_address=True))
+                if dual_stack(self.host):
+                    serving = asyncio.start_server(self._handle, sock=dual_stack_socket(self.port), limit=MAX_HEAD)
+                else:
+                    serving = asyncio.start_server(self._handle, self.host or None, self.port, limit=MAX_HEAD,
+                                                   reuse_address=True)
+                self._server = loop.run_until_complete(serving)
             except (OSError, UnicodeError) as exc:
                 failure.append(exc)
                 ready.set()
@@ -217,10 +261,10 @@ class GuardedProxy:
         self._server = None
 
     def _note(self, text: str) -> None:
-        try:
-            self.log(f"{self.name}: {text}")
-        except Exception:  # a log sink that fails must not take the connection down with it
-            pass
+        self._log(text)
+
+    def _loop_exception(self, loop: asyncio.AbstractEventLoop, context: dict[str, Any]) -> None:
+        self._log.loop_error(context, "internal error, a connection was dropped")
 
     async def _answer(self, writer: asyncio.StreamWriter, decision: Decision, method: str, path: str,
                       peer: str) -> None:
@@ -237,10 +281,19 @@ class GuardedProxy:
             self._tasks.add(task)
         upstream: asyncio.StreamWriter | None = None
         peer_info = writer.get_extra_info("peername")
-        peer = str(peer_info[0]) if peer_info else "?"
+        peer = normalise_host(str(peer_info[0])) if peer_info else "?"
         local = writer.get_extra_info("sockname")
         local_ip = str(local[0]) if local else ""
+        self.open_connections += 1
         try:
+            if self.open_connections > self.max_connections:
+                self.over_cap += 1
+                self._log.repeated("cap", f"refused a connection from {peer}: {self.max_connections} are open, the "
+                                          "most this server takes at once")
+                writer.write(http_response(503, "Service Unavailable", html_page(
+                    self.title, "503 too many connections", "the server is busy; try again shortly")))
+                await writer.drain()
+                return
             try:
                 raw = await asyncio.wait_for(reader.readuntil(b"\r\n\r\n"), HEAD_TIMEOUT_S)
             except (asyncio.IncompleteReadError, asyncio.LimitOverrunError, asyncio.TimeoutError, ConnectionError):
@@ -270,6 +323,7 @@ class GuardedProxy:
         except (ConnectionError, asyncio.CancelledError):
             pass
         finally:
+            self.open_connections -= 1
             for w in (writer, upstream):
                 if w is not None:
                     try:

@@ -17,7 +17,8 @@ from jetx.viz.scene.rerun_export import RATE_HZ as RRD_RATE_HZ
 from jetx.viz.scene.rerun_export import write_rrd
 from jetx.viz.scene.run_view import load_run_view
 
-MAX_RATE_HZ = 1000.0  # pose samples per second; a 25 s flight is then 25 000 poses per jet
+MIN_RATE_HZ, MAX_RATE_HZ = 0.01, 1000.0  # pose samples per second; a 25 s flight has 1 to 25 000 poses per jet
+REF_ALT_RANGE_M = (-1000.0, 10_000.0)  # Tacview reference ground altitude: below the Dead Sea to above any airfield
 
 FORMATS = {".rrd": "rerun", ".acmi": "tacview"}
 
@@ -51,8 +52,12 @@ def replay(run: str | Path, traj_ids: Sequence[int], out: str | Path | None = No
     """
     if not traj_ids:
         raise JetxError("replay needs at least one --traj")
-    if rate_hz is not None and not (math.isfinite(rate_hz) and 0.0 < rate_hz <= MAX_RATE_HZ):
-        raise JetxError(f"--rate must be a number of pose samples per second in (0, {MAX_RATE_HZ:g}], got {rate_hz}")
+    if rate_hz is not None and not (math.isfinite(rate_hz) and MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ):
+        raise JetxError(f"--rate must be a number of pose samples per second in {MIN_RATE_HZ:g}..{MAX_RATE_HZ:g}, "
+                        f"got {rate_hz}")
+    lo, hi = REF_ALT_RANGE_M
+    if ref is not None and not (math.isfinite(ref.alt) and lo <= ref.alt <= hi):
+        raise JetxError(f"--ref-alt must be a ground altitude in {lo:g}..{hi:g} m, got {ref.alt}")
     if out is None and not spawn:
         raise JetxError("replay needs --out FILE.rrd|FILE.acmi, --spawn, or both")
     fmt = None if out is None else output_format(out)

@@ -21,11 +21,11 @@ the locking rule of `jetx.viz.scene.playback` (one re-entrant lock, `Playback.lo
 from __future__ import annotations
 
 import math
-from html import escape as html_escape
 from typing import Any
 
 import numpy as np
 
+from jetx import escape
 from jetx.errors import JetxError
 from jetx.viz.colors import leaf_reward_text
 from jetx.viz.scene.glb import line_segments_glb, srgb_to_linear
@@ -58,10 +58,6 @@ EJ_RGB = (30, 90, 200)
 RJ_RGB = (200, 50, 40)
 NO_TRAJ = "(none shown)"
 ANY_LEAF = "any"
-
-
-def _md_escape(text: str) -> str:
-    return text.replace("|", "\\|").replace("*", "\\*").replace("_", "\\_")
 
 
 class Viewer:
@@ -239,8 +235,9 @@ class Viewer:
                     else f"no reward tree (leaves: {run.leaf_source})")
         with gui.add_folder("Run"):
             gui.add_markdown(
-                f"**{_md_escape(run.run_dir.name)}** · {run.task} · {len(run.trajectories)} trajectories  \n"
-                f"{tree_txt}  \nscene: 1 unit = 1 km; jets drawn larger than life (size below)"
+                f"**{escape.markdown(run.run_dir.name)}** · {escape.markdown(run.task)} · "
+                f"{len(run.trajectories)} trajectories  \n{escape.markdown(tree_txt)}  \n"
+                "scene: 1 unit = 1 km; jets drawn larger than life (size below)"
             )
         with gui.add_folder("Display"):
             modes = list(COLOR_MODES) if run.n_leaves else [m for m in COLOR_MODES if m != "leaf"]
@@ -311,7 +308,7 @@ class Viewer:
             tree = self.run.tree
             rows = []
             for leaf in range(1, self.run.n_leaves + 1):
-                reward = "" if tree is None else html_escape(
+                reward = "" if tree is None else escape.html_text(
                     leaf_reward_text(tree, leaf) if tree.is_linear(leaf) else f"{tree.leaf_reward(leaf):+.2f}")
                 rows.append(
                     f'<span style="display:inline-block;width:0.9em;height:0.9em;background:{hex_color(leaf_color(leaf))};'
@@ -459,15 +456,16 @@ class Viewer:
             f"{leaf_txt} · predicted **{fmt_reward(info.predicted)}** · oracle **{fmt_reward(info.oracle)}**",
         ]
         if info.rule:
-            lines.append(f"rule: `{info.rule}`")
+            lines.append(f"rule: {escape.markdown(info.rule)}")
         md = "  \n".join(lines)
         if info.program:
-            md += "\n\n```text\n" + "\n".join(info.program) + "\n```"
+            md += "\n\n```text\n" + escape.code_block("\n".join(info.program)) + "\n```"
         self._now_md.content = md
         story = text.program_with_marker(step)
         if text.story is not None:
             head = text.story.to_text().splitlines()[0]
-            self._story_md.content = f"{_md_escape(head)}\n\n```text\n" + "\n".join(story) + "\n```"
+            self._story_md.content = (f"{escape.markdown(head)}\n\n```text\n" + escape.code_block("\n".join(story))
+                                      + "\n```")
         else:
             self._story_md.content = "no reward tree: no story"
 

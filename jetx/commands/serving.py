@@ -13,19 +13,20 @@ def serve_until_stopped(stop: Callable[[], None], poll_s: float = 0.5) -> None:
     """Sleep until Ctrl-C (SIGINT) or SIGTERM, then call `stop` (also on any other exit).
 
     SIGINT is caught explicitly too: a process started in the background of a script inherits SIGINT
-    ignored. Later signals are ignored until `stop` has run (its joins are bounded), so a second Ctrl-C
-    cannot leave the servers' private folders behind. The previous handlers come back afterwards; off
-    the main thread no handler is installed.
+    ignored. Once a signal has arrived, later ones are ignored (`stop`'s joins are bounded), so a second
+    Ctrl-C can neither leave the servers' private folders behind nor interrupt the exit with a traceback.
+    After a stop for any other reason the previous handlers come back; off the main thread no handler is
+    installed.
     """
-
+    previous: dict[int, Any] = {}
     signalled: list[int] = []
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
-        if not signalled:  # the first one stops the servers; any later one must not interrupt that
-            signalled.append(signum)
-            raise KeyboardInterrupt
+        signalled.append(signum)
+        for sig in previous:  # ignored by the OS from now on, through the interpreter's own shutdown too
+            signal.signal(sig, signal.SIG_IGN)
+        raise KeyboardInterrupt
 
-    previous: dict[int, Any] = {}
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
             previous[sig] = signal.signal(sig, on_signal)
@@ -35,9 +36,9 @@ def serve_until_stopped(stop: Callable[[], None], poll_s: float = 0.5) -> None:
     except KeyboardInterrupt:
         pass
     finally:
-        signalled.append(0)  # from here on, signals are ignored until the previous handlers come back
         try:
             stop()
         finally:
-            for sig, handler in previous.items():
-                signal.signal(sig, handler)
+            if not signalled:  # after a signal the process is on its way out: later ones stay ignored
+                for sig, handler in previous.items():
+                    signal.signal(sig, handler)

@@ -136,12 +136,21 @@ def test_replay_errors_are_one_line(runs: dict[str, Path], tmp_path: Path, capsy
         (["replay", str(runs["chase"]), "--traj", "1", "--out", str(tmp_path / "a.acmi"), "--update", "7"],
          "update 7 does not exist"),
     ]
+    acmi = ["replay", str(runs["chase"]), "--traj", "1", "--out", str(tmp_path / "a.acmi")]
+    for value in ("inf", "-inf", "nan", "1e300", "-20000"):  # non-finite or absurd numbers: refused, nothing written
+        cases.append((acmi + ["--ref-alt", value], "--ref-alt must be a ground altitude in -1000..10000 m"))
+    for option in ("--ref-lat", "--ref-lon"):
+        cases += [(acmi + [option, v], "reference point") for v in ("nan", "inf", "-1e308")]
+    cases += [(acmi + ["--rate", v], "--rate must be a number of pose samples per second in 0.01..1000")
+              for v in ("nan", "inf", "0", "1e-300", "-5", "1001")]
+    cases += [(acmi[:3] + [v] + acmi[4:], "Invalid value for '--traj'") for v in ("-1", str(2**63), str(2**70))]
     for argv, message in cases:
         with pytest.raises(SystemExit) as exc:
             main(argv)
         assert exc.value.code == 2
         err = capsys.readouterr().err.strip()
-        assert message in err and "\n" not in err, err
+        assert message in err and "\n" not in err and err.startswith("error: "), err
+        assert not (tmp_path / "a.acmi").exists() and not (tmp_path / "a.rrd").exists()
     with pytest.raises(SystemExit) as exc:
         main(["replay", str(runs["chase"]), "--traj", "1", "--out", str(tmp_path / "ok.acmi"), "--rate", "2"])
     assert exc.value.code == 0

@@ -105,6 +105,20 @@ def test_viewer_rejects_bad_input_in_one_line(run_dir: Path) -> None:
     assert viewer_threads() == []
 
 
+@pytest.mark.parametrize("args, message", [
+    (["--traj", str(2**70)], "Invalid value for '--traj'"), (["--traj", "-1"], "Invalid value for '--traj'"),
+    (["--leaf", str(2**70)], "Invalid value for '--leaf'"), (["--leaf", "0"], "Invalid value for '--leaf'"),
+    (["--update", str(2**70)], "does not exist"), (["--port", "65536"], "Invalid value for '--port'")])
+def test_cli_refuses_out_of_range_numbers_in_one_line(run_dir: Path, args: list[str], message: str,
+                                                      capsys: pytest.CaptureFixture) -> None:
+    from jetx.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["view", str(run_dir), "--port", "0", *args])
+    err = capsys.readouterr().err.strip()
+    assert exc.value.code == 2 and err.startswith("error: ") and message in err and "\n" not in err, err
+
+
 def _start_cli(args: list[str]) -> tuple[subprocess.Popen, str]:
     proc = subprocess.Popen([sys.executable, "-m", "jetx.cli", "view", *args], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)

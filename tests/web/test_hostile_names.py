@@ -14,17 +14,15 @@ import pytest
 from websockets.sync.client import connect
 
 sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).parents[1] / "label"))
 
 from hostile import FEATURES, FOLDER, LOOP_ANNOTATOR, TAGS, TASK, make_hostile_run  # noqa: E402
 from jetx.label.session import LabelSession  # noqa: E402
 from jetx.viz.scene.run_view import load_run_view  # noqa: E402
 from jetx.viz.scene.viewer import Viewer  # noqa: E402
+from test_browser import LOAD_S, browser  # noqa: E402,F401  (the headless Chromium fixture)
 from test_guard import CAMERA, SUBPROTOCOL, _viser_messages  # noqa: E402
 
-CHROMIUM = "/usr/bin/chromium"
-ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-        "--no-first-run"]
-LOAD_S = 60.0
 # A tag or a link made from a payload, outside code blocks: raw HTML, or a markdown link that is not escaped.
 LIVE = re.compile(r"<\s*/?\s*(?:" + "|".join(TAGS) + r")\b|\]\(javascript", re.I)
 FENCE = "```text\n"
@@ -85,17 +83,6 @@ def test_label_page_sends_names_escaped(run):
 
 
 # -- in the browser ----------------------------------------------------------------------------------
-
-
-@pytest.fixture(scope="module")
-def browser():
-    if not Path(CHROMIUM).exists():
-        pytest.skip("Debian chromium is not installed")
-    playwright = pytest.importorskip("playwright.sync_api")
-    with playwright.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
-        yield b
-        b.close()
 
 
 PROBE = """() => {

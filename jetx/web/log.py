@@ -65,11 +65,13 @@ class ServerLog:
 
         asyncio's "socket.accept() out of system resource" (EMFILE, ENFILE, ENOBUFS, ENOMEM: it then stops
         accepting for a second by itself) is logged once a minute; anything else one line, `dropped`
-        saying what was lost.
+        saying what was lost, once a minute per kind of error (sockets torn down while descriptors are
+        short fail by the hundred, alike).
         """
         exc = context.get("exception")
         if isinstance(exc, OSError) and "accept" in str(context.get("message", "")):
             self.repeated("accept", f"cannot accept connections ({exc}); asyncio retries every second")
             return
         what = f"{exc.__class__.__name__}: {exc}" if exc is not None else context.get("message", "?")
-        self(f"{dropped} ({str(what)[:200]})")
+        self.repeated(f"{dropped}: {exc.__class__.__name__ if exc is not None else what}",
+                      f"{dropped} ({str(what)[:200]})")

@@ -208,7 +208,9 @@ def test_out_of_file_descriptors_costs_one_log_line_and_serving_resumes(tmp_path
     assert proc.returncode == 0
     lines = err.splitlines()
     assert "Traceback" not in err
-    assert len(lines) == 1 and lines[0].startswith("jetx: cannot accept connections ([Errno 24] Too many open files)"), err
+    # one line for the full table, and at most one per kind of error of the sockets torn down meanwhile
+    assert lines[0].startswith("jetx: cannot accept connections ([Errno 24] Too many open files)"), err
+    assert len(lines) <= 3, err
 
 
 @pytest.fixture(scope="module")

@@ -17,3 +17,7 @@ MAX_ZIP_RATIO = 200                 # uncompressed / compressed size of a zipped
 MAX_LIVE_LINE_BYTES = 1024**2       # one line of a live telemetry stream
 MAX_LIVE_EPISODE_S = 4 * 3600.0     # a live episode longer than this is graded and a new one begins
 MAX_SORTIE_STEPS = 100_000          # 1 s steps of one imported episode (about 28 hours)
+
+# Web servers (`jetx view`, `jetx label`) and the 3D views.
+MAX_CONNECTIONS = 512       # browser connections one server takes at once (a page uses a few)
+TRAJ_ID_MAX = 2**63 - 1     # trajectory ids are SQLite integers (int64)

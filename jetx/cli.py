@@ -125,8 +125,9 @@ def query_cmd(
     n: int = typer.Option(10, "--n", help="How many pairs to ask next."),
     strategy: str = typer.Option("random", "--strategy", help="random (the paper's), disagreement, structure or "
                                  "mixed (docs/query.md)."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Also write the pairs to this CSV (or .parquet)."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the strategy's random draws (same seed, same pairs)."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Also write the pairs to this .csv (or .parquet / .pq) file."),
+    seed: int = typer.Option(0, "--seed", min=0, max=SEED_MAX, help="Seed of the strategy's random draws (same seed, "
+                             "same pairs), 0 <= seed < 2**32."),
     features: Optional[str] = typer.Option(None, "--features", help="Comma-separated feature columns "
                                            "(default: every numeric column besides traj and t)."),
     split: str = typer.Option("0-1", "--split", help="Split criterion of the trees a strategy fits: 0-1 or var."),
@@ -466,7 +467,11 @@ def experts_cmd(
 
 
 def _one_line(text: str) -> str:
-    return " ".join(str(text).split())
+    """A message as one terminal-safe line: whitespace runs become one space, control characters and lone
+    surrogates (names read from files) visible escapes (`jetx.escape.terminal`)."""
+    from jetx.escape import terminal
+
+    return terminal(" ".join(str(text).split()))
 
 
 def main(argv: Optional[list[str]] = None) -> None:

@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from jetx.errors import JetxError
+from jetx.fs import check_output_path, write_text_atomic
 from jetx.trainer.reward import tabular
 from jetx.trainer.reward.recipes import recipe_for
 
@@ -34,13 +34,11 @@ def fit_command(
     (warnings to stderr). Options the recipe does not have (`--split`/`--alpha` for jetx's, `--folds` for
     the paper's) are errors."""
     t0 = time.perf_counter()
+    check_output_path(out)  # before the fit: a bad --out fails at once
     settings = recipe_for(recipe, split=split, alpha=alpha, folds=folds, max_leaves=max_leaves,
                           return_sign=return_sign)
     result = tabular.fit_files(trajectories, preferences, settings, features, seed, annotator)
-    try:
-        result.tree.save(str(out))
-    except OSError as exc:
-        raise JetxError(f"{out}: cannot write ({exc.strerror})")
+    write_text_atomic(out, result.tree.to_json(indent=1))
     for note in result.notes:
         print(f"warning: {note}", file=sys.stderr)
     print(fit_summary(result.tree))
@@ -103,5 +101,7 @@ def score_command(tree_path: str | Path, trajectories: str | Path, out: str | Pa
     stdout or to `out`."""
     from jetx.trainer.reward.tree import RewardTree
 
+    if out is not None:
+        tabular.check_table_output(out)
     tree = RewardTree.load(str(tree_path))
     tabular.write_rows(tabular.score_file(tree, str(tree_path), trajectories, per_step), out)

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from jetx.errors import JetxError
+from jetx.limits import check_seed
 from jetx.trainer.loop.query import Query, QueryData, candidate_pairs, get_strategy, select_pairs
 from jetx.trainer.reward import tabular
 from jetx.trainer.reward.recipes import recipe_for
@@ -61,6 +62,7 @@ def query_files(trajectories: str | Path, preferences: str | Path | None = None,
     """
     if isinstance(n, bool) or int(n) != n or n < 1:
         raise JetxError(f"--n must be a positive integer, got {n}")
+    check_seed(seed)
     get_strategy(strategy)
     if return_sign not in ("positive", "negative"):
         raise JetxError(f"--sign must be positive or negative, got {return_sign!r}")
@@ -100,20 +102,17 @@ def query_command(trajectories: str | Path, preferences: str | Path | None = Non
                   strategy: str = "random", out: str | Path | None = None, seed: int = 0,
                   features: str | None = None, split: str = "0-1", return_sign: str = "positive",
                   annotator: str | None = None, recipe: str = "jetx") -> None:
-    """`jetx query`: print the next pairs as CSV (and write them to `out`); a summary line on stderr."""
+    """`jetx query`: print the next pairs as CSV (and write them to `out`: .csv, .parquet or .pq); a summary
+    line on stderr."""
+    if out is not None:
+        tabular.check_table_output(out)  # before the work: a bad --out fails at once
     res = query_files(trajectories, preferences, n, strategy, seed, features, split, return_sign, annotator,
                       recipe)
     text = pairs_csv(res.pairs)
     if out is not None:
-        if Path(out).suffix.lower() in (".parquet", ".pq"):
-            tabular.write_rows({"a": np.array([q.a for q in res.pairs], dtype=np.int64),
-                                "b": np.array([q.b for q in res.pairs], dtype=np.int64),
-                                "why": np.array([q.reason for q in res.pairs], dtype=object)}, out)
-        else:
-            try:
-                Path(out).write_text(text, encoding="utf-8")
-            except OSError as exc:
-                raise JetxError(f"{out}: cannot write ({exc.strerror})")
+        tabular.write_rows({"a": np.array([q.a for q in res.pairs], dtype=np.int64),
+                            "b": np.array([q.b for q in res.pairs], dtype=np.int64),
+                            "why": np.array([q.reason for q in res.pairs], dtype=object)}, out)
     sys.stdout.write(text)
     short = f" (only {len(res.pairs)} unanswered pairs remain)" if len(res.pairs) < n else ""
     print(f"{len(res.pairs)} pairs by {res.strategy} from {res.n_candidates} unanswered pairs of "

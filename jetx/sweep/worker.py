@@ -33,6 +33,7 @@ from typing import Any, Iterator
 
 import numpy as np
 
+from jetx.fs import sqlite_readonly_uri, write_bytes_atomic, write_text_atomic
 from jetx.sweep.jobs import CalibratedBeta, Job, JobResult, PrepareJob, PrepareOutcome, RunJob, RunOutcome
 
 THREAD_ENV = {name: "1" for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS",
@@ -176,9 +177,7 @@ def write_json(path: str | Path, data: dict[str, Any]) -> None:
     """Write JSON atomically (a reader never sees half a file)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps(data, sort_keys=True, indent=1))
-    os.replace(tmp, path)
+    write_text_atomic(path, json.dumps(data, sort_keys=True, indent=1))
 
 
 # -- the jobs ---------------------------------------------------------------------------------------
@@ -196,9 +195,7 @@ def _prepare(job: PrepareJob) -> PrepareOutcome:
     dest = Path(job.cache_dir) / cache_path(settings).name
     if not dest.is_file():
         dest.parent.mkdir(parents=True, exist_ok=True)
-        tmp = dest.with_name(f".{dest.name}.tmp{os.getpid()}")
-        tmp.write_bytes(ref.to_bytes())
-        os.replace(tmp, dest)
+        write_bytes_atomic(dest, ref.to_bytes())
     betas = tuple(CalibratedBeta(error_rate, gamma, epsilon, calibrate_error_rate(ref, error_rate, gamma, epsilon))
                   for error_rate, gamma, epsilon in job.targets)
     return PrepareOutcome(job.key, cfg.task, origin, time.perf_counter() - t0, ref.median_oracle, ref.median_random,
@@ -229,7 +226,7 @@ def _usable_store(run_dir: Path) -> bool:
     try:
         import sqlite3
 
-        conn = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+        conn = sqlite3.connect(sqlite_readonly_uri(path), uri=True)
         n = conn.execute("SELECT COUNT(*) FROM trajectories").fetchone()[0]
         conn.close()
     except Exception:

@@ -21,12 +21,16 @@ import io
 import sys
 import warnings
 from dataclasses import dataclass, field
+from decimal import Decimal
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 
 from jetx.errors import JetxError
+from jetx.fs import atomic_output, check_output_path, describe_os_error, write_text_atomic
+from jetx.limits import (ID_MAX, ID_MIN, MAX_PARQUET_FOOTER_BYTES, MAX_PARQUET_ROW_GROUPS, MAX_TABLE_BYTES,
+                         MAX_TABLE_COLUMNS, MAX_TABLE_ROWS, check_feature_name, check_seed)
 
 _PARQUET_SUFFIXES = (".parquet", ".pq")
 _CSV_SUFFIXES = (".csv",)
@@ -93,8 +97,80 @@ def _csv_shape_problem(path: Path) -> str | None:
     return None
 
 
-def read_table(path: str | Path) -> Any:
-    """Read a CSV or Parquet file into a pyarrow Table; JetxError if it is neither or is unreadable."""
+def _check_csv_size(path: Path) -> None:
+    """Refuse a CSV file over MAX_TABLE_BYTES, or with more lines than MAX_TABLE_ROWS + 1, before parsing
+    it (a line is at least one byte, a row of int64 ids eight: the line count bounds the memory)."""
+    size = path.stat().st_size
+    if size > MAX_TABLE_BYTES:
+        raise JetxError(f"{path}: {size} bytes of CSV (at most {MAX_TABLE_BYTES})")
+    lines = 0
+    with open(path, "rb") as fh:
+        while chunk := fh.read(1 << 24):
+            lines += chunk.count(b"\n")
+            if lines > MAX_TABLE_ROWS + 1:
+                raise JetxError(f"{path}: more than {MAX_TABLE_ROWS} rows (the most one input file may hold)")
+
+
+def _check_parquet_metadata(path: Path, size: int) -> None:
+    """Refuse a Parquet file whose footer, row groups, rows, columns or uncompressed size exceed the bounds
+    of jetx.limits, from its metadata alone (before any column is read)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    with open(path, "rb") as fh:
+        fh.seek(max(size - 8, 0))
+        tail = fh.read(8)
+    if len(tail) < 8 or tail[4:] != b"PAR1":
+        raise JetxError(f"{path}: unreadable Parquet file (no PAR1 footer)")
+    footer = int.from_bytes(tail[:4], "little")
+    if footer > min(MAX_PARQUET_FOOTER_BYTES, size):
+        raise JetxError(f"{path}: a Parquet footer of {footer} bytes (at most {MAX_PARQUET_FOOTER_BYTES})")
+    try:
+        meta = pq.ParquetFile(path).metadata
+    except (pa.ArrowException, OSError) as exc:
+        raise JetxError(f"{path}: unreadable Parquet file ({_one_line(exc)})") from None
+    if meta.num_row_groups > MAX_PARQUET_ROW_GROUPS:
+        raise JetxError(f"{path}: {meta.num_row_groups} Parquet row groups (at most {MAX_PARQUET_ROW_GROUPS})")
+    if meta.num_columns > MAX_TABLE_COLUMNS:
+        raise JetxError(f"{path}: {meta.num_columns} columns (at most {MAX_TABLE_COLUMNS})")
+    if meta.num_rows > MAX_TABLE_ROWS:
+        raise JetxError(f"{path}: {meta.num_rows} rows (at most {MAX_TABLE_ROWS})")
+    groups = [meta.row_group(i) for i in range(meta.num_row_groups)]
+    if sum(g.num_rows for g in groups) > MAX_TABLE_ROWS:
+        raise JetxError(f"{path}: its row groups hold more than {MAX_TABLE_ROWS} rows")
+    unpacked = sum(max(g.total_byte_size, 0) for g in groups)
+    if unpacked > MAX_TABLE_BYTES:
+        raise JetxError(f"{path}: {unpacked} bytes of data once uncompressed (at most {MAX_TABLE_BYTES})")
+
+
+def _column_names(table: Any, source: str | Path) -> list[str]:
+    """The table's column names, each a bounded, valid feature name; JetxError naming `source` otherwise."""
+    try:
+        names = list(table.column_names)
+    except UnicodeDecodeError as exc:
+        raise JetxError(f"{source}: the column names are not UTF-8 text (byte {exc.object[exc.start:exc.start + 1]!r} "
+                        f"in {exc.object[:40]!r})") from None
+    if len(names) > MAX_TABLE_COLUMNS:
+        raise JetxError(f"{source}: {len(names)} columns (at most {MAX_TABLE_COLUMNS})")
+    for name in names:
+        check_feature_name(name, str(source))
+    return names
+
+
+def _names_text(names: Sequence[str], limit: int = 20) -> str:
+    """Column names for a message: the first `limit`, then how many more."""
+    shown = ", ".join(names[:limit])
+    return shown + (f", ... ({len(names)} in all)" if len(names) > limit else "")
+
+
+def read_table(path: str | Path, id_columns: Sequence[str] = ("traj",)) -> Any:
+    """Read a CSV or Parquet file into a pyarrow Table; JetxError if it is neither, is unreadable or is
+    over the bounds of jetx.limits (size, rows, columns, column names).
+
+    The `id_columns` of a CSV file (trajectory ids: ``traj``, or a preferences file's ``a`` and ``b``) are
+    read as text, so that `_id_column` converts them to int64 exactly (pyarrow's type inference would
+    turn ids beyond int64 into float64).
+    """
     import pyarrow as pa
     import pyarrow.csv as pacsv
     import pyarrow.parquet as pq
@@ -102,32 +178,52 @@ def read_table(path: str | Path) -> Any:
     path = Path(path)
     if not path.is_file():
         raise JetxError(f"{path}: no such file")
-    with open(path, "rb") as fh:
-        head = fh.read(4096)
+    try:
+        size = path.stat().st_size
+        with open(path, "rb") as fh:
+            head = fh.read(4096)
+    except OSError as exc:
+        raise JetxError(f"cannot read {describe_os_error(path, exc)}") from None
     suffix = path.suffix.lower()
     is_parquet = head[:4] == b"PAR1"
     if suffix in _PARQUET_SUFFIXES or (is_parquet and suffix not in _CSV_SUFFIXES):
         if not is_parquet:
             raise JetxError(f"{path}: not a Parquet file (no PAR1 magic bytes)")
+        _check_parquet_metadata(path, size)
         try:
-            return pq.read_table(path)
+            table = pq.read_table(path)
         except (pa.ArrowException, OSError) as exc:
-            raise JetxError(f"{path}: unreadable Parquet file ({_one_line(exc)})")
-    if suffix not in _CSV_SUFFIXES:
-        raise JetxError(f"{path}: not a CSV (.csv) or Parquet (.parquet) file")
-    if b"\x00" in head or is_parquet:
-        raise JetxError(f"{path}: not a CSV file (binary content)")
-    try:
-        return pacsv.read_csv(path)
-    except pa.ArrowException as exc:
-        where = _csv_shape_problem(path)
-        raise JetxError(f"{path}: not a valid CSV file ({where or _one_line(exc)})")
+            raise JetxError(f"{path}: unreadable Parquet file ({_one_line(exc)})") from None
+    else:
+        if suffix not in _CSV_SUFFIXES:
+            raise JetxError(f"{path}: not a CSV (.csv) or Parquet (.parquet) file")
+        if b"\x00" in head or is_parquet:
+            raise JetxError(f"{path}: not a CSV file (binary content)")
+        _check_csv_size(path)
+        try:
+            table = pacsv.read_csv(path, convert_options=pacsv.ConvertOptions(
+                column_types={name: pa.string() for name in id_columns}))
+        except pa.ArrowException as exc:
+            where = _csv_shape_problem(path)
+            raise JetxError(f"{path}: not a valid CSV file ({where or _one_line(exc)})") from None
+    _column_names(table, path)
+    if table.num_rows > MAX_TABLE_ROWS:
+        raise JetxError(f"{path}: {table.num_rows} rows (at most {MAX_TABLE_ROWS})")
+    return table
 
 
-def _numeric_column(table: Any, name: str, source: str, integer: bool = False) -> np.ndarray:
-    """A column as float64 (or int64), rejecting missing, non-numeric and (for integer) fractional values."""
-    import pyarrow as pa
+def _missing_row(col: Any) -> int | None:
+    """The 1-based row of the first null in a pyarrow column (None if none)."""
     import pyarrow.compute as pc
+
+    if not col.null_count:
+        return None
+    return int(np.flatnonzero(np.asarray(pc.is_null(col)))[0]) + 1
+
+
+def _numeric_column(table: Any, name: str, source: str) -> np.ndarray:
+    """A column as float64, rejecting missing and non-numeric values."""
+    import pyarrow as pa
 
     col = table.column(name).combine_chunks()
     typ = col.type
@@ -143,21 +239,81 @@ def _numeric_column(table: Any, name: str, source: str, integer: bool = False) -
     if not (pa.types.is_integer(typ) or pa.types.is_floating(typ) or pa.types.is_boolean(typ)
             or pa.types.is_null(typ)):
         raise JetxError(f"{source}: column '{name}' is not numeric (type {typ})")
-    if col.null_count:
-        r = int(np.flatnonzero(np.asarray(pc.is_null(col)))[0]) + 1
+    r = _missing_row(col)
+    if r is not None:
         raise JetxError(f"{source} row {r}, column '{name}': missing value (empty, NA or NaN)")
     arr = np.asarray(col.to_numpy(zero_copy_only=False), dtype=np.float64)
     bad = np.flatnonzero(~np.isfinite(arr))
     if len(bad):
         r = int(bad[0])
         raise JetxError(f"{source} row {r + 1}, column '{name}': value {arr[r]} is not finite")
-    if integer:
-        frac = np.flatnonzero(arr != np.round(arr))
-        if len(frac):
-            r = int(frac[0])
-            raise JetxError(f"{source} row {r + 1}, column '{name}': {arr[r]} is not an integer id")
-        return arr.astype(np.int64)
     return arr
+
+
+_MISSING_TEXT = frozenset({"", "na", "n/a", "nan", "null", "none", "-nan", "#n/a"})
+
+
+def _exact_id(text: str) -> int:
+    """One id written as text, as an exact int ('7', '+7', '7.0', '7e2'); ValueError if it is not an
+    integer, OverflowError if it is far outside int64 (checked before the digits are expanded)."""
+    value = Decimal(text.strip())
+    if not value.is_finite() or value != value.to_integral_value():
+        raise ValueError(text)
+    if value.adjusted() > 19:
+        raise OverflowError(text)
+    return int(value)
+
+
+def _id_column(table: Any, name: str, source: str) -> np.ndarray:
+    """An id column as int64, converted exactly: refuses missing, non-integral and out-of-range values
+    (int64: ID_MIN..ID_MAX), and float columns holding ids beyond 2**53, which float64 cannot tell apart."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    col = table.column(name).combine_chunks()
+    typ = col.type
+    where = f"{source} row {{}}, column '{name}'"
+    r = _missing_row(col)
+    if r is not None:
+        raise JetxError(f"{where.format(r)}: missing value (empty, NA or NaN)")
+    if pa.types.is_string(typ) or pa.types.is_large_string(typ):
+        try:
+            return np.asarray(pc.cast(col, pa.int64()).to_numpy(zero_copy_only=False), dtype=np.int64)
+        except pa.ArrowException:
+            pass  # not plain int64 text everywhere: convert one by one, to accept 7.0 and name the bad row
+        out = np.empty(len(col), dtype=np.int64)
+        for r, text in enumerate(col.to_pylist(), start=1):
+            if text.strip().lower() in _MISSING_TEXT:
+                raise JetxError(f"{where.format(r)}: missing value (empty, NA or NaN)")
+            try:
+                value = _exact_id(text)
+            except OverflowError:
+                value = ID_MAX + 1
+            except (ArithmeticError, ValueError):
+                raise JetxError(f"{where.format(r)}: {_one_line(text, 60)} is not an integer id") from None
+            if not ID_MIN <= value <= ID_MAX:
+                raise JetxError(f"{where.format(r)}: id {_one_line(text, 60)} is outside the 64-bit integer range "
+                                f"{ID_MIN}..{ID_MAX}")
+            out[r - 1] = value
+        return out
+    if pa.types.is_integer(typ):
+        if typ == pa.uint64():
+            big = np.flatnonzero(np.asarray(col.to_numpy(zero_copy_only=False)) > np.uint64(ID_MAX))
+            if len(big):
+                raise JetxError(f"{where.format(int(big[0]) + 1)}: id {col[int(big[0])].as_py()} is outside the "
+                                f"64-bit integer range {ID_MIN}..{ID_MAX}")
+        return np.asarray(col.to_numpy(zero_copy_only=False)).astype(np.int64)
+    arr = _numeric_column(table, name, source)
+    frac = np.flatnonzero(arr != np.round(arr))
+    if len(frac):
+        r = int(frac[0])
+        raise JetxError(f"{where.format(r + 1)}: {arr[r]!r} is not an integer id")
+    inexact = np.flatnonzero(np.abs(arr) > 2.0**53)
+    if len(inexact):
+        r = int(inexact[0])
+        raise JetxError(f"{where.format(r + 1)}: id {arr[r]:.17g} is stored as a float beyond 2**53, where "
+                        "floats cannot tell ids apart; store the ids as integers")
+    return arr.astype(np.int64)
 
 
 def _is_textual(table: Any, name: str) -> bool:
@@ -185,16 +341,16 @@ def load_trajectories(path: str | Path, features: Sequence[str] | None = None) -
 
 def trajectories_from_table(table: Any, source: str, features: Sequence[str] | None = None) -> TrajectoryTable:
     """Validate a pyarrow Table of trajectories read from `source` (see `load_trajectories`)."""
-    names = list(table.column_names)
+    names = _column_names(table, source)
     if len(set(names)) != len(names):
         dup = next(n for n in names if names.count(n) > 1)
         raise JetxError(f"{source}: column '{dup}' appears twice")
     for required in ("traj", "t"):
         if required not in names:
-            raise JetxError(f"{source}: no '{required}' column (columns: {', '.join(names)})")
+            raise JetxError(f"{source}: no '{required}' column (columns: {_names_text(names)})")
     if table.num_rows == 0:
         raise JetxError(f"{source}: no rows")
-    traj = _numeric_column(table, "traj", source, integer=True)
+    traj = _id_column(table, "traj", source)
     neg = np.flatnonzero(traj < 0)
     if len(neg):
         raise JetxError(f"{source} row {neg[0] + 1}, column 'traj': id {traj[neg[0]]} is negative")
@@ -218,7 +374,7 @@ def trajectories_from_table(table: Any, source: str, features: Sequence[str] | N
         missing = [f for f in feat_names if f not in names]
         if missing:
             raise JetxError(f"{source}: no feature column(s) {', '.join(repr(m) for m in missing)} "
-                            f"(columns: {', '.join(names)})")
+                            f"(columns: {_names_text(names)})")
         if len(set(feat_names)) != len(feat_names):
             raise JetxError("--features names a column twice")
         if "traj" in feat_names or "t" in feat_names:
@@ -248,17 +404,17 @@ def load_preferences(
     empty = PreferenceTable(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), [], source)
     if allow_empty and Path(path).is_file() and Path(path).stat().st_size == 0:
         return empty
-    table = read_table(path)
+    table = read_table(path, id_columns=("a", "b"))
     names = list(table.column_names)
     if allow_empty and table.num_rows == 0:
         return empty
     for required in ("a", "b", "p"):
         if required not in names:
-            raise JetxError(f"{source}: no '{required}' column (columns: {', '.join(names)})")
+            raise JetxError(f"{source}: no '{required}' column (columns: {_names_text(names)})")
     if table.num_rows == 0:
         raise JetxError(f"{source}: no preferences (the file has a header but no rows)")
-    a = _numeric_column(table, "a", source, integer=True)
-    b = _numeric_column(table, "b", source, integer=True)
+    a = _id_column(table, "a", source)
+    b = _id_column(table, "b", source)
     p = _numeric_column(table, "p", source)
     if "annotator" in names:
         col = table.column("annotator")
@@ -294,32 +450,49 @@ def load_preferences(
 # -------------------------------------------------------------------------------------------------
 
 
-def write_rows(columns: dict[str, np.ndarray], out: str | Path | None) -> None:
-    """Write columns as CSV (stdout when out is None) or, for a .parquet / .pq name, as Parquet.
+OUTPUT_SUFFIXES = _CSV_SUFFIXES + _PARQUET_SUFFIXES  # what `write_rows` can write, by file name
 
-    Any other file name is refused (JetxError) rather than written as CSV under a misleading suffix.
-    """
-    if out is not None and Path(out).suffix.lower() not in _PARQUET_SUFFIXES + _CSV_SUFFIXES:
+
+def check_table_output(out: str | Path) -> Path:
+    """`out` as a table output: a .csv, .parquet or .pq file in an existing folder; JetxError otherwise
+    (never CSV under a misleading suffix), checked before any work is done."""
+    if Path(out).suffix.lower() not in OUTPUT_SUFFIXES:
         raise JetxError(f"{out}: unknown output format {Path(out).suffix or '(no suffix)'!r}; "
-                        "write .csv or .parquet")
-    if out is not None and Path(out).suffix.lower() in _PARQUET_SUFFIXES:
-        import pyarrow as pa
-        import pyarrow.parquet as pq
+                        f"write one of {', '.join(OUTPUT_SUFFIXES)}")
+    return check_output_path(out)
 
-        pq.write_table(pa.table({k: np.asarray(v) for k, v in columns.items()}), out)
-        return
+
+def rows_csv(columns: dict[str, np.ndarray]) -> str:
+    """Columns as CSV text with a header row; floats in their shortest round-trip form."""
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(list(columns))
     cols = [np.asarray(v).tolist() for v in columns.values()]  # Python floats: shortest round-trip repr
     writer.writerows(zip(*cols))
+    return buf.getvalue()
+
+
+def write_rows(columns: dict[str, np.ndarray], out: str | Path | None) -> None:
+    """Write columns as CSV (stdout when out is None) or, for a .parquet / .pq name, as Parquet.
+
+    The file is written atomically (`jetx.fs`): a write that fails leaves any previous file as it was.
+    Any other file name is refused (JetxError) rather than written as CSV under a misleading suffix.
+    """
     if out is None:
-        sys.stdout.write(buf.getvalue())
-    else:
-        try:
-            Path(out).write_text(buf.getvalue(), encoding="utf-8")
-        except OSError as exc:
-            raise JetxError(f"{out}: cannot write ({exc.strerror})")
+        sys.stdout.write(rows_csv(columns))
+        return
+    check_table_output(out)
+    if Path(out).suffix.lower() in _PARQUET_SUFFIXES:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        with atomic_output(out) as tmp:
+            try:
+                pq.write_table(pa.table({k: np.asarray(v) for k, v in columns.items()}), tmp)
+            except pa.ArrowException as exc:
+                raise JetxError(f"cannot write {out}: {_one_line(exc)}") from None
+        return
+    write_text_atomic(out, rows_csv(columns))
 
 
 # -------------------------------------------------------------------------------------------------
@@ -362,6 +535,7 @@ def fit_files(trajectories: str | Path, preferences: str | Path, recipe: Any, fe
     """
     from jetx.trainer.reward.fit import TreeFitWarning, fit_reward_tree
 
+    check_seed(seed)
     trajs = load_trajectories(trajectories, feature_list(features))
     prefs = load_preferences(preferences, known=np.unique(trajs.traj), known_source=str(trajectories))
     if annotator is not None:

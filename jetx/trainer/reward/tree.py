@@ -50,7 +50,9 @@ from typing import Any, Sequence
 import numpy as np
 
 from jetx.errors import JetxError
+from jetx.fs import write_text_atomic
 from jetx.jsonable import to_jsonable
+from jetx.limits import check_feature_name
 from jetx.trainer.reward.tree_torch import TorchLookup
 
 SCHEMA = "jetx.reward_tree"
@@ -508,6 +510,8 @@ class RewardTree:
             raise JetxError(f"{source}: malformed reward tree JSON ('nodes' is not an object)")
         if not isinstance(names, list) or not all(isinstance(n, str) for n in names) or len(set(names)) != len(names):
             raise JetxError(f"{source}: malformed reward tree JSON ('feature_names' is not a list of distinct strings)")
+        for name in names:
+            check_feature_name(name, source)
         columns = {}
         for key, kind in (("feature", "int"), ("threshold", "number or null"), ("left", "int"), ("right", "int"),
                           ("value", "number")):
@@ -576,9 +580,9 @@ class RewardTree:
         return cls.from_json(text, source=str(path))
 
     def save(self, path: str) -> None:
-        """Write the tree as indented JSON."""
-        with open(path, "w", encoding="utf-8") as fh:
-            fh.write(self.to_json(indent=1))
+        """Write the tree as indented JSON, atomically (`jetx.fs.write_text_atomic`: a failed write
+        leaves any previous file as it was); JetxError if it cannot be written."""
+        write_text_atomic(path, self.to_json(indent=1))
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, RewardTree):

@@ -14,13 +14,16 @@ Row 0 is the initial state, with the action, feature and reward cells empty.
 from __future__ import annotations
 
 import csv
+import io
 import math
+import os
 from pathlib import Path
 from typing import Optional
 
 import numpy as np
 
-from jetx.errors import JetxError
+from jetx.escape import terminal
+from jetx.fs import check_output_path, write_text_atomic
 from jetx.trainer.flight.state import ACTION_NAMES, state_names
 from jetx.trainer.flight.trajectory import Trajectory
 from jetx.trainer.pets.policies import fly_policy
@@ -44,24 +47,23 @@ def csv_columns() -> list[str]:
 
 
 def write_csv(traj: Trajectory, path: Path) -> None:
-    """Write `traj` as CSV (module docstring); JetxError if the file cannot be written."""
+    """Write `traj` as CSV (module docstring), atomically (`jetx.fs`: a failed write leaves any previous
+    file as it was); JetxError if the file cannot be written."""
     cols = csv_columns()
     n_empty = len(cols) - 1 - traj.states.shape[1]
-    try:
-        with open(path, "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(cols)
-            w.writerow([0, *(repr(float(v)) for v in traj.states[0]), *([""] * n_empty)])
-            for t in range(traj.length):
-                w.writerow([
-                    t + 1,
-                    *(repr(float(v)) for v in traj.states[t + 1]),
-                    *(repr(float(v)) for v in traj.actions[t]),
-                    *(repr(float(v)) for v in traj.features[t]),
-                    repr(float(traj.oracle_rewards[t])),
-                ])
-    except OSError as exc:
-        raise JetxError(f"cannot write CSV file {path}: {exc.strerror or exc}") from None
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\r\n")  # csv's own line ends, as the file always had
+    w.writerow(cols)
+    w.writerow([0, *(repr(float(v)) for v in traj.states[0]), *([""] * n_empty)])
+    for t in range(traj.length):
+        w.writerow([
+            t + 1,
+            *(repr(float(v)) for v in traj.states[t + 1]),
+            *(repr(float(v)) for v in traj.actions[t]),
+            *(repr(float(v)) for v in traj.features[t]),
+            repr(float(traj.oracle_rewards[t])),
+        ])
+    write_text_atomic(path, buf.getvalue())
 
 
 def fly_command(task: str, policy_name: str, seed: int, csv_path: Optional[Path]) -> Trajectory:
@@ -72,8 +74,8 @@ def fly_command(task: str, policy_name: str, seed: int, csv_path: Optional[Path]
     from jetx.trainer.flight.features import FEATURE_INDEX, FEATURE_UNITS
     from jetx.trainer.flight.units import LENGTH_UNIT_M
 
-    if csv_path is not None and not Path(csv_path).parent.is_dir():
-        raise JetxError(f"cannot write CSV file {csv_path}: folder {Path(csv_path).parent} does not exist")
+    if csv_path is not None:
+        check_output_path(csv_path)  # before the flight: a bad --csv fails at once
     traj = fly_policy(task, policy_name, seed)
     if csv_path is not None:
         write_csv(traj, csv_path)
@@ -102,7 +104,8 @@ def fly_command(task: str, policy_name: str, seed: int, csv_path: Optional[Path]
         f"(lengths in u = {LENGTH_UNIT_M:g} m)"
     )
     if csv_path is not None:
-        console.print(f"wrote {csv_path} ({traj.length + 1} rows, {len(csv_columns())} columns)")
+        console.print(f"wrote {terminal(os.fsdecode(csv_path))} ({traj.length + 1} rows, {len(csv_columns())} columns)",
+                      markup=False)
     return traj
 
 

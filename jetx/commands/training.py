@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from jetx.errors import JetxError
+from jetx.escape import terminal
 from jetx.trainer.loop.config import DEMO, TrainConfig, read_config_file, with_overrides
 from jetx.trainer.loop.online import TrainResult, resume, train
 
@@ -120,7 +121,8 @@ def _with_display(fn: Any, cfg: TrainConfig, start: int, quiet: bool, run_dir: P
         with TrainProgress(cfg, start) as bar:
             result = fn(bar.episode, bar.reference)
     except KeyboardInterrupt:
-        _console(stderr=True).print(f"interrupted; continue with: jetx train --resume {run_dir}")
+        _console(stderr=True).print(f"interrupted; continue with: jetx train --resume {terminal(str(run_dir))}",
+                                    markup=False)
         raise SystemExit(130)
     last = result.last_metrics or {}
     msg = (f"{result.status}: {result.run_dir} ({cfg.task}, {cfg.model}, {result.episodes_done} episodes, "
@@ -128,7 +130,7 @@ def _with_display(fn: Any, cfg: TrainConfig, start: int, quiet: bool, run_dir: P
     if result.timings.get("run_s") is not None:
         msg += f", {result.timings['run_s']:.0f} s"
     msg += f"); next: jetx eval {result.run_dir}"
-    sys.stdout.write(msg + "\n")
+    sys.stdout.write(terminal(msg) + "\n")
     return result
 
 
@@ -165,7 +167,7 @@ def eval_command(run: str, rollouts: int, as_json: bool, fresh: bool) -> dict[st
             bars[0].stop()
     orr = result["orr"]
     sys.stdout.write(
-        f"{result['run']}: {result['task']}, {result['model']} (seed {result['seed']}), update "
+        f"{terminal(str(result['run']))}: {result['task']}, {result['model']} (seed {result['seed']}), update "
         f"{result['update']}, {rollouts} rollouts per agent\n"
         f"  median oracle return: model {result['median_return_model']:.2f}, oracle "
         f"{result['median_return_oracle']:.2f}, random {result['median_return_random']:.2f}\n"
@@ -183,6 +185,6 @@ def runs_command(folder: str, as_json: bool) -> None:
             sys.stdout.write(json.dumps(r.to_dict()) + "\n")
         return
     if not rows:
-        sys.stdout.write(f"no runs under {folder}\n")
+        sys.stdout.write(f"no runs under {terminal(folder)}\n")
         return
-    sys.stdout.write(runs_table(rows) + "\n")
+    sys.stdout.write(terminal(runs_table(rows), newlines=True) + "\n")  # run names are folder names: any bytes

@@ -33,6 +33,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from jetx.errors import JetxError
+from jetx.fs import write_text_atomic
 from jetx.sweep.results import NOT_FACTORS, RunRecord, is_results_folder, read_results, read_run
 from jetx.sweep.spec import format_value, same_value
 
@@ -493,24 +494,23 @@ def write_tables(data: SweepData, folder: Path) -> dict[str, Path]:
               + (f"Results files of commit {data.commit}.\n\n" if data.commit else "")
               + "".join(f"Left out: {s}\n\n" for s in data.skipped_dirs))
     paths["table1_md"] = folder / "table1.md"
-    paths["table1_md"].write_text(header + table1_markdown(rows))
+    write_text_atomic(paths["table1_md"], header + table1_markdown(rows))
     paths["table1_csv"] = folder / "table1.csv"
-    paths["table1_csv"].write_text(table1_csv(rows))
+    write_text_atomic(paths["table1_csv"], table1_csv(rows))
     if data.varied:
         points, gaps = sensitivity(data)
         paths["sensitivity_md"] = folder / "sensitivity.md"
-        paths["sensitivity_md"].write_text(f"# {data.name}: sensitivity (Figure 6 numbers)\n\n"
-                                           "Median [IQR] over repeats, n = finished repeats.\n\n"
-                                           + sensitivity_markdown(points, gaps, data))
+        write_text_atomic(paths["sensitivity_md"], f"# {data.name}: sensitivity (Figure 6 numbers)\n\n"
+                          "Median [IQR] over repeats, n = finished repeats.\n\n" + sensitivity_markdown(points, gaps, data))
         paths["sensitivity_csv"] = folder / "sensitivity.csv"
-        paths["sensitivity_csv"].write_text(sensitivity_csv(points, gaps))
+        write_text_atomic(paths["sensitivity_csv"], sensitivity_csv(points, gaps))
     if data.is_grid:
         cells = grid_cells(data)
         paths["grid_md"] = folder / "grid.md"
-        paths["grid_md"].write_text(f"# {data.name}: every cell of the grid\n\nFinished, evaluated runs per task, "
-                                    "model and combination of the varied settings.\n\n" + grid_markdown(cells, data))
+        write_text_atomic(paths["grid_md"], f"# {data.name}: every cell of the grid\n\nFinished, evaluated runs per "
+                          "task, model and combination of the varied settings.\n\n" + grid_markdown(cells, data))
         paths["grid_csv"] = folder / "grid.csv"
-        paths["grid_csv"].write_text(grid_csv(cells, data))
+        write_text_atomic(paths["grid_csv"], grid_csv(cells, data))
     return paths
 
 

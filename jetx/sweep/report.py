@@ -32,6 +32,7 @@ from plotly.offline import get_plotlyjs
 from plotly.subplots import make_subplots
 
 from jetx.errors import JetxError
+from jetx.fs import safe_filename, write_text_atomic
 from jetx.sweep.aggregate import (
     FACTOR_LABELS,
     MODEL_LABELS,
@@ -393,11 +394,7 @@ def build_sweep_report(data: SweepData, out: str | Path, window: int | None = No
             f"<style>{REPORT_CSS}</style><script type='text/javascript'>{get_plotlyjs()}</script></head><body>"
             f"<header><h1>jetx sweep: {html.escape(data.name)}</h1><p>{html.escape(str(data.folder))}, "
             f"{stamp}</p></header><main>{body}</main></body></html>")
-    try:
-        out.write_text(page, encoding="utf-8")
-    except OSError as exc:
-        raise JetxError(f"{out}: cannot write ({exc.strerror})") from None
-    return out
+    return write_text_atomic(out, page)
 
 
 def write_figures(data: SweepData, folder: str | Path, window: int | None = None) -> dict[str, Path]:
@@ -407,13 +404,14 @@ def write_figures(data: SweepData, folder: str | Path, window: int | None = None
     folder = Path(folder)
     win = window or default_window(data)
     paths: dict[str, Path] = {}
+    name = safe_filename(data.name)  # a sweep's name is a folder name: only a sanitised one makes file names
     for task in data.tasks():
         fig = curves_figure(data, task, win)
         if fig is not None:
-            paths[f"fig4_{task}"] = write_png(fig, folder / f"{data.name}-fig4-{task}.png", width=1600, height=380)
+            paths[f"fig4_{task}"] = write_png(fig, folder / f"{name}-fig4-{task}.png", width=1600, height=380)
         fig = trajectory_figure(data, task)
         if fig is not None:
-            paths[f"fig5_{task}"] = write_png(fig, folder / f"{data.name}-fig5-{task}.png", width=1400)
+            paths[f"fig5_{task}"] = write_png(fig, folder / f"{name}-fig5-{task}.png", width=1400)
     return paths
 
 

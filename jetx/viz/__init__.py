@@ -10,7 +10,7 @@ From Python or a notebook::
     viz.partition_plot(run, ["dist", "alt"]).show()   # Figure 7d
     viz.tree_graph(run.tree)                        # a graphviz.Digraph (renders inline in Jupyter)
     viz.render_tree("runs/chase-tree-0", "tree.svg", features="dist,alt")
-    viz.build_report(["runs/chase-tree-0"], "report.html", traj=[191])
+    viz.build_report(["runs/chase-tree-0"], "report.html", traj=[191])  # or viz.report_html(...): the page
 
 3D flights (`jetx.viz.scene`, docs/viewer.md)::
 
@@ -36,6 +36,7 @@ _EXPORTS = {
     "feature_subtree": "jetx.viz.trees",
     "Subtree": "jetx.viz.trees",
     "render_tree": "jetx.viz.trees",
+    "tree_bytes": "jetx.viz.trees",
     "diagram": "jetx.viz.trees",
     "learning_curves": "jetx.viz.plots",
     "reward_scatter": "jetx.viz.plots",
@@ -44,6 +45,7 @@ _EXPORTS = {
     "partition_plot": "jetx.viz.plots",
     "reward_timeline": "jetx.viz.plots",
     "build_report": "jetx.viz.report",
+    "report_html": "jetx.viz.report",
     # 3D viewers: web viewer, Rerun and Tacview replays
     "load_run_view": "jetx.viz.scene.run_view",
     "RunView": "jetx.viz.scene.run_view",

@@ -17,6 +17,7 @@ import plotly.graph_objects as go
 import plotly.io as pio
 
 from jetx.errors import JetxError
+from jetx.fs import atomic_output
 
 _CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome", "chrome")
 
@@ -49,12 +50,19 @@ def write_png(fig: go.Figure, path: str | Path, width: int = 1400, height: int |
         import kaleido  # noqa: F401
     except ImportError:
         kaleido = None
-    if kaleido is not None:
-        fig.write_image(str(path), width=width, height=height)
-        return path
-    exe = chromium_path()
-    if exe is None:
+    exe = None if kaleido is not None else chromium_path()
+    if kaleido is None and exe is None:
         raise JetxError(f"{path}: PNG figures need kaleido (pip install kaleido) or Chromium (apt-get install chromium)")
+    with atomic_output(path) as out:  # written beside `path`, renamed into place once complete
+        if kaleido is not None:
+            fig.write_image(str(out), format="png", width=width, height=height)
+        else:
+            _chromium_png(fig, exe, out, width, height, path)
+    return path
+
+
+def _chromium_png(fig: go.Figure, exe: str, out: Path, width: int, height: int, shown: Path) -> None:
+    """Screenshot `fig` with headless Chromium into the file `out`; JetxError naming `shown` if it fails."""
     page = pio.to_html(fig, full_html=True, include_plotlyjs=True, config={"staticPlot": True})
     page = page.replace("<head>", "<head><style>html, body { margin: 0; padding: 0; overflow: hidden; }</style>", 1)
     with tempfile.TemporaryDirectory(prefix="jetx-png-") as tmp:
@@ -62,12 +70,11 @@ def write_png(fig: go.Figure, path: str | Path, width: int = 1400, height: int |
         html.write_text(page, encoding="utf-8")
         cmd = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars", "--mute-audio",
                f"--user-data-dir={Path(tmp) / 'profile'}", f"--window-size={width},{height}",
-               "--virtual-time-budget=20000", f"--screenshot={path.resolve()}", html.as_uri()]
+               "--virtual-time-budget=20000", f"--screenshot={out.resolve()}", html.as_uri()]
         try:
             proc = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
         except (OSError, subprocess.TimeoutExpired) as exc:
-            raise JetxError(f"{path}: Chromium could not render the figure ({type(exc).__name__})") from None
-    if proc.returncode != 0 or not path.is_file() or path.stat().st_size == 0:
+            raise JetxError(f"{shown}: Chromium could not render the figure ({type(exc).__name__})") from None
+    if proc.returncode != 0 or not out.is_file() or out.stat().st_size == 0:
         tail = (proc.stderr or "").strip().splitlines()[-1:] or [f"exit code {proc.returncode}"]
-        raise JetxError(f"{path}: Chromium could not render the figure ({tail[0][:200]})")
-    return path
+        raise JetxError(f"{shown}: Chromium could not render the figure ({tail[0][:200]})")

@@ -31,6 +31,7 @@ import plotly.io as pio
 from plotly.offline import get_plotlyjs
 
 from jetx.errors import JetxError
+from jetx.fs import check_output_path, write_text_atomic
 from jetx.trainer.reward.tree import RewardTree
 from jetx.viz.colors import RewardScale, format_number, leaves_text, reward_text
 from jetx.viz.report_data import RunData, load_report_data, parse_features
@@ -41,7 +42,7 @@ from jetx.viz.plots import (
     reward_timeline,
     trajectory_plot,
 )
-from jetx.viz.trees import check_output_path, feature_subtree, require_dot, svg_text, tree_graph
+from jetx.viz.trees import feature_subtree, require_dot, svg_text, tree_graph
 
 SECTIONS = (
     ("overview", "Overview"),
@@ -179,21 +180,36 @@ def _story_html(run: RunData, traj_id: int, tree: RewardTree, explain_source: An
 # -- the report -------------------------------------------------------------------------------------
 
 
-def build_report(
+def check_report_output(out: str | Path) -> Path:
+    """`out` as a report file: an .html (.htm) name in an existing folder; JetxError otherwise."""
+    if Path(out).suffix.lower() not in (".html", ".htm"):
+        raise JetxError(f"{out}: a report is an HTML file; give a name ending in .html")
+    return check_output_path(out)
+
+
+def build_report(runs: str | Path | Sequence[str | Path], out: str | Path, **options: Any) -> Path:
+    """Write `report_html(runs, **options)` to `out`, for Python callers; returns the path written.
+
+    `out` is checked first (`check_report_output`) and written atomically (`jetx.fs`: a failed write
+    leaves any previous file as it was); `options` are `report_html`'s keyword arguments.
+    """
+    check_report_output(out)
+    return write_text_atomic(out, report_html(runs, **options))
+
+
+def report_html(
     runs: str | Path | Sequence[str | Path],
-    out: str | Path,
     traj: Sequence[int] = (),
     features: str | Sequence[str] | None = None,
     series: str | Sequence[str] | None = None,
     update: int | None = None,
     window: int = 1,
     title: str | None = None,
-) -> Path:
-    """Write the HTML report of `runs` to `out` (`jetx report`); returns the path written.
+) -> str:
+    """The HTML report of `runs` (`jetx report` writes it): one self-contained page.
 
     Args:
         runs: one run folder or several (several are overlaid in the learning curves).
-        out: the .html file to write; its folder must exist.
         traj: trajectory ids to explain (default: the one with the highest predicted return).
         features: the two features of the partition plot and subtree diagram (default: the tree's first
             two split features).
@@ -203,12 +219,8 @@ def build_report(
         title: the page title.
 
     Every input problem (a run that is missing or has no updates yet, an update out of range, unknown
-    features or trajectories, a bad output path) raises JetxError before anything is written.
+    features or trajectories) raises JetxError.
     """
-    out_path = Path(out)
-    if out_path.suffix.lower() not in (".html", ".htm"):
-        raise JetxError(f"{out}: a report is an HTML file; give a name ending in .html")
-    check_output_path(out_path)
     paths = [runs] if isinstance(runs, (str, Path)) else list(runs)
     if not paths:
         raise JetxError("no runs given")
@@ -238,11 +250,7 @@ def build_report(
         parts["experts"] = experts
         sections = SECTIONS[:-1] + (("experts", "Experts"),) + SECTIONS[-1:]
     heading = title or ("jetx report: " + ", ".join(d.name for d in datas[:4]) + (" ..." if len(datas) > 4 else ""))
-    try:
-        out_path.write_text(_page(heading, sections, parts), encoding="utf-8")
-    except OSError as exc:
-        raise JetxError(f"{out_path}: cannot write the report ({exc.strerror})") from None
-    return out_path
+    return _page(heading, sections, parts)
 
 
 def _page(heading: str, sections: Sequence[tuple[str, str]], parts: dict[str, str]) -> str:
@@ -413,4 +421,4 @@ def _config_section(datas: list[RunData], detail: RunData | None) -> str:
     return "".join(out)
 
 
-__all__ = ["SECTIONS", "build_report", "default_partition_features"]
+__all__ = ["SECTIONS", "build_report", "check_report_output", "default_partition_features", "report_html"]

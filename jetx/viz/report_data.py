@@ -240,11 +240,12 @@ def _default_feature_names(n: int) -> list[str]:
 def parse_features(text: str | Sequence[str] | None, valid: Sequence[str]) -> list[str] | None:
     """Split '--features dist,alt' and check every name; JetxError naming the unknown ones.
 
-    Returns None for no selection. Names are kept in the given order, without repeats.
+    Returns None for no selection. Names are kept in the given order, without repeats. A sequence is taken
+    as the names themselves (not split again: a feature name may hold a comma).
     """
     if text is None:
         return None
-    items = text.split(",") if isinstance(text, str) else [p for t in text for p in str(t).split(",")]
+    items = text.split(",") if isinstance(text, str) else [str(t) for t in text]
     names: list[str] = []
     for item in (s.strip() for s in items):
         if item and item not in names:

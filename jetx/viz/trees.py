@@ -4,8 +4,8 @@
 (`alt < 50`, the left branch is "yes"), leaves show their number, reward and the timestep and
 trajectory counts of their provenance, filled on the diverging reward scale of `jetx.viz.colors`, with a
 legend. `feature_subtree` keeps, from the root down, only splits on chosen features and collapses every
-other subtree into one summary leaf with its time-weighted reward. `render_tree` writes svg, pdf, png
-or dot by the output's extension (`jetx tree`).
+other subtree into one summary leaf with its time-weighted reward. `tree_bytes` renders svg, pdf, png
+or dot (`jetx tree` writes them); `render_tree` writes the file an output's extension names.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ import graphviz
 import numpy as np
 
 from jetx.errors import JetxError
+from jetx.fs import check_output_path, write_bytes_atomic
 from jetx.trainer.reward.tree import LeafProvenance, LinearLeaves, RewardTree
 from jetx.viz.colors import (RewardScale, leaf_clip_text, leaf_reward_text, leaves_text, reward_text,
                              threshold_labels)
@@ -324,17 +325,6 @@ def output_format(out: str | Path) -> str:
     return ext
 
 
-def check_output_path(out: str | Path) -> Path:
-    """JetxError unless `out`'s folder exists (we never create folders behind the user's back)."""
-    path = Path(out)
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise JetxError(f"{path}: cannot write there, folder {parent} does not exist")
-    if path.is_dir():
-        raise JetxError(f"{path}: is a folder; give a file name such as {path / 'tree.svg'}")
-    return path
-
-
 def require_dot() -> None:
     """JetxError with install instructions when Graphviz's `dot` binary is not on PATH."""
     if shutil.which("dot") is None:
@@ -345,12 +335,12 @@ def pipe(graph: graphviz.Digraph, fmt: str) -> bytes:
     """Render `graph` with `dot` to `fmt` bytes; JetxError when dot is missing or fails."""
     require_dot()
     try:
-        return graph.pipe(format=fmt)
+        return graph.pipe(format=fmt, quiet=True)  # dot's stderr is captured, never printed
     except graphviz.ExecutableNotFound:
         raise JetxError(DOT_INSTALL_HINT) from None
     except graphviz.CalledProcessError as exc:
         err = (exc.stderr or b"").decode(errors="replace").strip().splitlines()
-        raise JetxError(f"dot failed to render the tree: {err[-1] if err else exc}") from None
+        raise JetxError(f"dot failed to render the tree: {err[0] if err else exc}") from None
 
 
 def svg_text(graph: graphviz.Digraph) -> str:
@@ -385,32 +375,40 @@ def diagram(
     return tree_graph(tree, title=title, graph_id=graph_id)
 
 
+def tree_bytes(
+    source: str | Path | RewardTree,
+    fmt: str,
+    update: int | None = None,
+    features: Sequence[str] | str | None = None,
+) -> bytes:
+    """The diagram of a tree (as `diagram`) in `fmt` (one of FORMATS): the file's content, to write.
+
+    JetxError for an unknown format, unknown features, missing runs or updates and a missing `dot`.
+    """
+    if fmt not in FORMATS:
+        raise JetxError(f"unknown diagram format {fmt!r}; use one of: {', '.join(FORMATS)}")
+    graph = diagram(source, update=update, features=features)
+    return graph.source.encode("utf-8") if fmt == "dot" else pipe(graph, fmt)
+
+
 def render_tree(
     source: str | Path | RewardTree,
     out: str | Path | None = None,
     update: int | None = None,
     features: Sequence[str] | str | None = None,
 ) -> str | Path:
-    """Draw a reward tree to `out` (svg, pdf, png or dot by extension); `jetx tree`.
+    """Draw a reward tree to `out` (svg, pdf, png or dot by extension), for Python callers.
 
-    Without `out`, returns the dot source text instead of writing a file. Bad output paths, unknown
-    formats, unknown features, missing runs or updates and a missing `dot` raise JetxError before
-    anything is written.
+    Without `out`, returns the dot source text instead of writing a file. With `out`, writes
+    `tree_bytes(...)` atomically (`jetx.fs`: a failed write leaves any previous file as it was) and
+    returns the path. Bad output paths, unknown formats, unknown features, missing runs or updates and a
+    missing `dot` raise JetxError before anything is written.
     """
-    fmt = None
-    if out is not None:
-        fmt = output_format(out)
-        check_output_path(out)
-    graph = diagram(source, update=update, features=features)
     if out is None:
-        return graph.source
-    path = Path(out)
-    data = graph.source.encode("utf-8") if fmt == "dot" else pipe(graph, fmt)
-    try:
-        path.write_bytes(data)
-    except OSError as exc:
-        raise JetxError(f"{path}: cannot write the diagram ({exc.strerror})") from None
-    return path
+        return diagram(source, update=update, features=features).source
+    fmt = output_format(out)
+    check_output_path(out)
+    return write_bytes_atomic(out, tree_bytes(source, fmt, update=update, features=features))
 
 
 def leaf_names_in_svg(svg: str) -> list[str]:
@@ -421,7 +419,6 @@ def leaf_names_in_svg(svg: str) -> list[str]:
 
 
 __all__ = [
-    "DOT_INSTALL_HINT", "FORMATS", "Subtree", "check_output_path", "collapsed_reward", "diagram",
-    "feature_subtree", "leaf_names_in_svg", "output_format", "render_tree", "subtree_leaves", "svg_text",
-    "tree_graph",
+    "DOT_INSTALL_HINT", "FORMATS", "Subtree", "collapsed_reward", "diagram", "feature_subtree",
+    "leaf_names_in_svg", "output_format", "render_tree", "subtree_leaves", "svg_text", "tree_bytes", "tree_graph",
 ]

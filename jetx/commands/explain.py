@@ -8,6 +8,7 @@ from typing import Sequence
 import typer
 
 from jetx.errors import JetxError
+from jetx.escape import terminal
 from jetx.explain.command import FORMATS, explanation, render
 from jetx.explain.counterfactual import MAX_CHANGES, MAX_OPTIONS
 from jetx.explain.source import load_source
@@ -35,7 +36,7 @@ def explain_command(
     source = load_source(target, update=update, trajectories=trajectories, preferences=preferences, task=task)
     report = explanation(source, leaf=leaf, compare=compare, traj=traj, t=t, counterfactual=counterfactual,
                          max_changes=max_changes, max_options=max_options)
-    typer.echo(render(report, fmt))
+    typer.echo(terminal(render(report, fmt), newlines=True))  # names from the store: any bytes, escapes
 
 
 def verify_command(target: str | Path, conditions: Sequence[str], update: int | None = None,
@@ -43,4 +44,4 @@ def verify_command(target: str | Path, conditions: Sequence[str], update: int | 
                    fmt: str = "text") -> None:
     """`jetx verify TARGET CONDITION...`: print the exact region check as text, JSON or Markdown."""
     source = load_source(target, update=update, trajectories=trajectories, preferences=preferences)
-    typer.echo(render(verify(source, conditions), fmt))
+    typer.echo(terminal(render(verify(source, conditions), fmt), newlines=True))

@@ -136,21 +136,16 @@ def test_a_file_size_limit_keeps_the_old_tree_diagram(run_cli, work):
 
 
 def test_save_trees_names_stay_inside_the_folder(run_cli, tmp_path):
-    from jetx.trainer.flight.features import FEATURE_INDEX
-    from jetx.trainer.flight.trajectory import Trajectory
     from jetx.trainer.loop.store import RunStore
+    from jetx.viz.scene.sample_run import make_sample_run
 
     victim = tmp_path / "victim.json"
     victim.write_text("precious\n")
     names = ["../../../escaped", str(victim.with_suffix("")), "a/b", "a_b"]
-    run = tmp_path / "run"
-    with RunStore.create(run, {"task": "chase", "seed": 0}) as store:
-        for k in range(5):
-            f = np.zeros((5, 30))
-            f[:, FEATURE_INDEX["alt"]] = 10.0 * k
-            store.add_trajectory(Trajectory("chase", np.zeros((6, 37)), np.zeros((5, 4)), f, np.zeros(5)))
+    run = make_sample_run(tmp_path / "run", n_trajectories=6)
+    with RunStore.open(run, readonly=False) as store:
         for name in names:
-            for a, b in ((1, 0), (2, 1), (3, 2), (4, 3), (2, 0)):
+            for a, b in ((1, 0), (2, 1), (3, 2), (4, 3), (2, 0), (5, 4)):
                 store.add_preference(a, b, 1.0, name)
     trees = tmp_path / "out" / "trees"
     run_cli.ok(["experts", run, "--save-trees", trees])

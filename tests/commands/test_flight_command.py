@@ -50,7 +50,7 @@ def test_cli_fly_prints_a_table_and_writes_the_csv(tmp_path, run_cli):
         (("fly", "--seed", "-1"), "'--seed': Input should be greater than or equal to 0 (valid: 0..4294967295)"),
         (("fly", "--seed", str(2**32)), "'--seed': Input should be less than or equal to 4294967295 (valid: 0..4294967295)"),
         (("fly", "--policy", "aces"), "unknown policy"),
-        (("fly", "--csv", "/nonexistent-dir/x.csv"), "cannot write CSV"),
+        (("fly", "--csv", "/nonexistent-dir/x.csv"), "no such folder to write"),
     ],
 )
 def test_cli_fly_errors_are_one_line_with_exit_code_2(run_cli, args, words):

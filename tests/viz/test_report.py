@@ -65,7 +65,7 @@ def test_report_picks_a_trajectory_when_none_is_chosen(runs, tmp_path):
         (["--features", "dist"], "needs exactly two features, got 1"),
         (["--series", "alt,wobble"], "unknown feature wobble"),
         (["--traj", "77"], "trajectory 77 does not exist"),
-        (["--out", "{tmp}/nowhere/r.html"], "folder {tmp}/nowhere does not exist"),
+        (["--out", "{tmp}/nowhere/r.html"], "{tmp}/nowhere': no such folder to write 'r.html'"),
         (["--out", "{tmp}/r.svg"], "a report is an HTML file"),
         (["--window", "0"], "'--window': Input should be greater than or equal to 1 (valid: 1..100000)"),
     ],

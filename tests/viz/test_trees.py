@@ -198,7 +198,7 @@ def test_missing_dot_says_how_to_install(run, tmp_path, monkeypatch, capsys):
         (["--update", "31"], "update 31 does not exist in {run}: valid updates are 1..30"),
         (["--update", "0"], "valid updates are 1..30"),
         (["--features", "dist,nope"], "unknown feature nope"),
-        (["--out", "{tmp}/missing/t.svg"], "folder {tmp}/missing does not exist"),
+        (["--out", "{tmp}/missing/t.svg"], "{tmp}/missing': no such folder to write 't.svg'"),
         (["--out", "{tmp}/t.jpg"], "unknown diagram format ('.jpg')"),
         (["--out", "{tmp}/t"], "unknown diagram format (no extension)"),
     ],

@@ -68,13 +68,16 @@ def _chromium_png(fig: go.Figure, exe: str, out: Path, width: int, height: int, 
     with tempfile.TemporaryDirectory(prefix="jetx-png-") as tmp:
         html = Path(tmp) / "figure.html"
         html.write_text(page, encoding="utf-8")
+        shot = Path(tmp) / "figure.png"  # Chromium picks the image type by the suffix: shoot here, copy to `out`
         cmd = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars", "--mute-audio",
                f"--user-data-dir={Path(tmp) / 'profile'}", f"--window-size={width},{height}",
-               "--virtual-time-budget=20000", f"--screenshot={out.resolve()}", html.as_uri()]
+               "--virtual-time-budget=20000", f"--screenshot={shot}", html.as_uri()]
         try:
             proc = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
         except (OSError, subprocess.TimeoutExpired) as exc:
             raise JetxError(f"{shown}: Chromium could not render the figure ({type(exc).__name__})") from None
-    if proc.returncode != 0 or not out.is_file() or out.stat().st_size == 0:
+        if proc.returncode == 0 and shot.is_file() and shot.stat().st_size > 0:
+            shutil.copyfile(shot, out)
+            return
         tail = (proc.stderr or "").strip().splitlines()[-1:] or [f"exit code {proc.returncode}"]
         raise JetxError(f"{shown}: Chromium could not render the figure ({tail[0][:200]})")

@@ -122,7 +122,7 @@ def query_cmd(
     preferences: Optional[Path] = typer.Option(
         None, "--preferences", help="Preferences answered so far (as jetx fit); may be empty or left out for "
         "the first round. Pairs in it are never asked again."),
-    n: int = typer.Option(10, "--n", help="How many pairs to ask next."),
+    n: int = typer.Option(10, "--n", min=1, max=MAX_PREFS, help="How many pairs to ask next."),
     strategy: str = typer.Option("random", "--strategy", help="random (the paper's), disagreement, structure or "
                                  "mixed (docs/query.md)."),
     out: Optional[Path] = typer.Option(None, "--out", help="Also write the pairs to this .csv (or .parquet / .pq) file."),

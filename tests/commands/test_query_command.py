@@ -80,8 +80,8 @@ def test_jetx_query_round_trips_with_jetx_fit(tmp_path, run_cli, strategy, recip
 
 @pytest.mark.parametrize("args, message", [
     (["--strategy", "best"], "unknown query strategy 'best'"),
-    (["--n", "0"], "--n must be a positive integer"),
-    (["--n", "-3"], "--n must be a positive integer"),
+    (["--n", "0"], "'--n': Input should be greater than or equal to 1 (valid: 1..100000000)"),
+    (["--n", "-3"], "'--n': Input should be greater than or equal to 1 (valid: 1..100000000)"),
     (["--preferences", "BAD"], "trajectory 99 is not in"),
     (["--recipe", "cart"], "--recipe must be paper or jetx, got 'cart'"),
     (["--recipe", "jetx", "--split", "var"], "--split var belongs to the paper recipe"),

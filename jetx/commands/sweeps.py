@@ -12,6 +12,7 @@ from typing import Any
 
 import typer
 
+from jetx.escape import terminal
 from jetx.sweep.folder import LOG_FILE, episodes_done
 from jetx.sweep.jobs import JobResult, PrepareOutcome, RunJob, RunOutcome
 from jetx.sweep.runner import RunsPlanned, SweepProgress, SweepSummary, run_sweep
@@ -204,9 +205,9 @@ def sweep_command(spec: Path, out: Path | None, workers: int | None, ray: str | 
         summary = run_sweep(spec, out, workers=workers, ray=ray, results=results,
                             progress=None if quiet else SweepView())
     except KeyboardInterrupt:
-        typer.echo(f"interrupted; continue with the same command (jetx sweep {spec} --out {out})", err=True)
+        typer.echo(terminal(f"interrupted; continue with the same command (jetx sweep {spec} --out {out})"), err=True)
         return 130
-    typer.echo(format_summary(summary), err=quiet)
+    typer.echo(terminal(format_summary(summary), newlines=True), err=quiet)
     return 1 if summary.failed else 0
 
 
@@ -216,8 +217,8 @@ def sweep_report_command(folder: Path, out: Path | None, window: int | None, img
     from jetx.sweep.report import sweep_report
 
     report = sweep_report(folder, out, window, img, commit)
-    for line in report.skipped:
-        typer.echo(f"left out: {line}", err=True)
-    typer.echo(report.table1)
+    for line in report.skipped:  # folder names: any bytes
+        typer.echo(terminal(f"left out: {line}"), err=True)
+    typer.echo(terminal(report.table1, newlines=True))
     for path in report.paths.values():
-        typer.echo(f"wrote {path}")
+        typer.echo(terminal(f"wrote {path}"))

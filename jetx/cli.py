@@ -15,7 +15,7 @@ from typing import Optional
 import typer
 
 from jetx.errors import JetxError
-from jetx.limits import MAX_COUNT, MAX_EPISODES, MAX_LEAVES, MAX_PREFS, MAX_ROLLOUTS, SEED_MAX, TRAJ_ID_MAX
+from jetx.limits import ID_MAX, MAX_COUNT, MAX_EPISODES, MAX_LEAVES, MAX_PREFS, MAX_ROLLOUTS, SEED_MAX
 
 app = typer.Typer(
     name="jetx",
@@ -124,11 +124,12 @@ def query_cmd(
     preferences: Optional[Path] = typer.Option(
         None, "--preferences", help="Preferences answered so far (as jetx fit); may be empty or left out for "
         "the first round. Pairs in it are never asked again."),
-    n: int = typer.Option(10, "--n", help="How many pairs to ask next."),
+    n: int = typer.Option(10, "--n", min=1, max=MAX_PREFS, help="How many pairs to ask next."),
     strategy: str = typer.Option("random", "--strategy", help="random (the paper's), disagreement, structure or "
                                  "mixed (docs/query.md)."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Also write the pairs to this CSV (or .parquet)."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the strategy's random draws (same seed, same pairs)."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Also write the pairs to this .csv (or .parquet / .pq) file."),
+    seed: int = typer.Option(0, "--seed", min=0, max=SEED_MAX, help="Seed of the strategy's random draws (same seed, "
+                             "same pairs), 0 <= seed < 2**32."),
     features: Optional[str] = typer.Option(None, "--features", help="Comma-separated feature columns "
                                            "(default: every numeric column besides traj and t)."),
     split: str = typer.Option("0-1", "--split", help="Split criterion of the trees a strategy fits: 0-1 or var."),
@@ -353,7 +354,7 @@ def view_cmd(
     update: Optional[int] = typer.Option(None, "--update", help="Reward-tree update whose leaves to show (default last)."),
     host: str = typer.Option("127.0.0.1", "--host", help="Address to listen on (other than loopback: anyone who can reach it sees the run)."),
     port: int = typer.Option(8080, "--port", min=0, max=65535, help="Port to listen on (0: any free port)."),
-    traj: Optional[int] = typer.Option(None, "--traj", min=0, max=TRAJ_ID_MAX, help="Trajectory to choose first (default: best oracle return)."),
+    traj: Optional[int] = typer.Option(None, "--traj", min=0, max=ID_MAX, help="Trajectory to choose first (default: best oracle return)."),
     leaf: Optional[int] = typer.Option(None, "--leaf", min=1, max=MAX_LEAVES, help="Start with only the trajectories visiting this leaf."),
 ) -> None:
     """Serve a 3D web viewer of the run's flights, coloured by leaf or return, until Ctrl-C."""
@@ -365,7 +366,7 @@ def view_cmd(
 @app.command("replay")
 def replay_cmd(
     run: Path = typer.Argument(..., help="A run folder (jetx train)."),
-    traj: list[int] = typer.Option(..., "--traj", min=0, max=TRAJ_ID_MAX, help="Trajectory id to replay (repeatable)."),
+    traj: list[int] = typer.Option(..., "--traj", min=0, max=ID_MAX, help="Trajectory id to replay (repeatable)."),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output: .rrd (Rerun) or .acmi (Tacview)."),
     spawn: bool = typer.Option(False, "--spawn", help="Open the Rerun viewer (with --out X.rrd: also write it)."),
     update: Optional[int] = typer.Option(None, "--update", help="Reward-tree update whose leaves to show (default last)."),
@@ -522,7 +523,11 @@ def grade_cmd(
 
 
 def _one_line(text: str) -> str:
-    return " ".join(str(text).split())
+    """A message as one terminal-safe line: whitespace runs become one space, control characters and lone
+    surrogates (names read from files) visible escapes (`jetx.escape.terminal`)."""
+    from jetx.escape import terminal
+
+    return terminal(" ".join(str(text).split()))
 
 
 def main(argv: Optional[list[str]] = None) -> None:

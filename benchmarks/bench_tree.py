@@ -11,7 +11,9 @@ with the 0-1 and the var criterion. Two kinds of random features:
 
 Reports the median wall and CPU seconds of several runs (the first, which loads the numba cache, is timed
 separately), the peak memory, and a scaling table over trajectories {50, 200, 800} x preferences
-{250, 1000, 4000}. The last line is one JSON object with the figures.
+{250, 1000, 4000}. The yardstick, measured in the same run: a naive root-split scan (`naive_root_scan`,
+numba), which evaluates every root candidate (feature, midpoint) of the walk problem from scratch, and
+the ratio of the complete 0-1 update's CPU time to it. The last line is one JSON object with the figures.
 
     python benchmarks/bench_tree.py            # ~1-3 minutes on 2 cores
     python benchmarks/bench_tree.py --quick    # fewer runs, no scaling table
@@ -30,12 +32,80 @@ import time
 import tracemalloc
 import warnings
 
+import numpy as np
+from numba import njit
+
 
 
 def _rss_mb() -> float:
     """Peak resident set size of this process so far, MiB (Linux reports KiB)."""
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return peak / 1024.0 if sys.platform != "darwin" else peak / 2**20
+
+
+@njit(cache=True)
+def naive_root_scan(Xt: np.ndarray, order: np.ndarray, step_traj: np.ndarray, y: np.ndarray,
+                    lengths: np.ndarray, pa: np.ndarray, pb: np.ndarray, sgn: np.ndarray, tol: float) -> int:
+    """Fewest wrong strict preferences over every root split, each candidate evaluated from scratch.
+
+    For each feature and each midpoint between adjacent distinct values, the left child's timesteps
+    per trajectory and target sum are counted over all timesteps (O(steps)), then every preference is
+    scored (O(K)): the O(F x steps x (steps + K)) search the fast criterion replaces.
+    """
+    n_feat, n = Xt.shape
+    cl = np.zeros(lengths.shape[0])
+    total = y.sum()
+    best = pa.shape[0] + 1
+    for f in range(n_feat):
+        for j in range(n - 1):
+            lo = Xt[f, order[f, j]]
+            hi = Xt[f, order[f, j + 1]]
+            if not lo < hi:
+                continue
+            t = lo + 0.5 * (hi - lo)
+            cl[:] = 0.0
+            sum_left = 0.0
+            n_left = 0
+            for s in range(n):
+                if Xt[f, s] < t:
+                    cl[step_traj[s]] += 1.0
+                    sum_left += y[s]
+                    n_left += 1
+            r_left = sum_left / n_left
+            r_right = (total - sum_left) / (n - n_left)
+            wrong = 0
+            for k in range(pa.shape[0]):
+                a = pa[k]
+                b = pb[k]
+                ga = cl[a] * r_left + (lengths[a] - cl[a]) * r_right
+                gb = cl[b] * r_left + (lengths[b] - cl[b]) * r_right
+                if sgn[k] * (ga - gb) <= tol:
+                    wrong += 1
+            best = min(best, wrong)
+    return best
+
+
+def time_naive_scan(pr, tree, runs: int) -> dict:
+    """Median CPU seconds of `naive_root_scan` on problem `pr` with the fitted tree's targets g / T."""
+    est = tree.fit_info["return_estimation"]
+    used = np.asarray(est["traj"])  # every trajectory of the synthetic problem is in some preference
+    traj = np.searchsorted(used, pr.traj).astype(np.int64)
+    lengths = np.bincount(traj).astype(np.float64)
+    y = (np.asarray(est["g"]) / lengths)[traj]
+    Xt = np.ascontiguousarray(np.asarray(pr.X, dtype=np.float64).T)
+    order = np.ascontiguousarray(np.argsort(Xt, axis=1, kind="stable"))
+    strict = pr.p != 0.5
+    pa, pb = (np.searchsorted(used, ends[strict]).astype(np.int64) for ends in (pr.a, pr.b))
+    sgn = np.where(pr.p[strict] > 0.5, 1.0, -1.0)
+    args = (Xt, order, traj, y, lengths, pa, pb, sgn, float(tree.fit_info["equal_tol"]))
+    naive_root_scan(*args)  # compile / load
+    cpus = []
+    wrong = 0
+    for _ in range(runs):
+        c0 = time.process_time()
+        wrong = naive_root_scan(*args)
+        cpus.append(time.process_time() - c0)
+    return {"cpu_s": statistics.median(cpus), "best_wrong": int(wrong)}
 
 
 def _fit(pr, split: str):
@@ -92,6 +162,12 @@ def main() -> None:
             print(f"  {kind:4s} {split:3s}: wall {r['wall_s']:.3f} s (min {r['min_wall_s']:.3f}), "
                   f"cpu {r['cpu_s']:.3f} s; {r['leaves_grown']} leaves grown -> {r['leaves']}, "
                   f"0-1 loss {r['loss_01']:.3f}; {r['timings']}")
+    naive_runs = max(1, runs // 2)
+    naive = time_naive_scan(pr, _fit(pr, "0-1"), naive_runs)
+    ratio = results["walk/0-1"]["cpu_s"] / naive["cpu_s"]
+    print(f"\nyardstick: naive root-split scan (walk, every root candidate from scratch), median of {naive_runs}: "
+          f"cpu {naive['cpu_s']:.3f} s (best root split {naive['best_wrong']} wrong); walk 0-1 update / naive "
+          f"= {ratio:.3f}")
     # peak memory of one paper-scale 0-1 update: Python/numpy allocations (tracemalloc) and process RSS
     tracemalloc.start()
     _fit(pr, "0-1")
@@ -134,6 +210,8 @@ def main() -> None:
         "update_s_01_iid": round(results["iid/0-1"]["wall_s"], 4),
         "update_s_var_iid": round(results["iid/var"]["wall_s"], 4),
         "update_cpu_s_01_iid": round(results["iid/0-1"]["cpu_s"], 4),
+        "naive_root_scan_cpu_s": round(naive["cpu_s"], 4),
+        "ratio_01_to_naive": round(ratio, 4),
         "leaves_grown_01": results["walk/0-1"]["leaves_grown"],
         "leaves_01": results["walk/0-1"]["leaves"],
         "loss_01": round(results["walk/0-1"]["loss_01"], 4),

@@ -294,8 +294,8 @@ def _sweep_01(
     Exact pruning of the sweep (a branch-and-bound over thresholds): the positions are cut into windows
     of `window`, each bisected down to `leaf_window` positions. Over a window, a preference's margin
     B + C r_R + E (r_L - r_R) is bounded by interval arithmetic from the window's ranges of r_R and
-    r_L - r_R and of E = S (cL[LA] - cL[LB]), which moves by at most one per timestep of the
-    preference's ends moving left in the window. Preferences provably right throughout are dropped,
+    r_L - r_R and of E = S (cL[LA] - cL[LB]), which rises by at most the timesteps of the preferred
+    end moving left in the window and falls by at most those of the other end. Preferences provably right throughout are dropped,
     provably wrong ones counted once; a sub-window re-classifies only its parent's undecided ones. A
     window whose provably-wrong count reaches the bound is skipped (classification stops as soon as it
     does; the preferences come most-wrong first, so that is early), otherwise small windows evaluate
@@ -380,10 +380,14 @@ def _sweep_01(
                     c = C[q]
                     ta = LA[q]
                     tb = LB[q]
+                    # cL_a and cL_b only grow in the window, so E moves up by at most the preferred
+                    # end's steps in it and down by at most the other end's: e_lo = ev - iw_b,
+                    # e_hi = ev + iw_a for S = +1 (swapped for S = -1); exact in float (integers)
                     ev = S[q] * (cl[ta] - cl[tb])
                     mv = in_win[ta] + in_win[tb]
-                    e_lo = ev - mv
-                    e_hi = ev + mv
+                    dm = S[q] * (in_win[ta] - in_win[tb])
+                    e_lo = ev - 0.5 * (mv - dm)
+                    e_hi = ev + 0.5 * (mv + dm)
                     p1 = e_lo * d_lo
                     p2 = e_lo * d_hi
                     p3 = e_hi * d_lo

@@ -41,6 +41,9 @@ def fit_command(
         result.tree.save(str(out))
     except OSError as exc:
         raise JetxError(f"{out}: cannot write ({exc.strerror})")
+    empty = result.trajectories.empty_note()
+    if empty:
+        print(f"note: {empty}", file=sys.stderr)
     for note in result.notes:
         print(f"warning: {note}", file=sys.stderr)
     print(fit_summary(result.tree))

@@ -36,6 +36,7 @@ class QueryResult:
     n_answered: int
     n_candidates: int
     seconds: float
+    note: str | None = None  # feature columns left out for having no values
 
 
 def query_files(trajectories: str | Path, preferences: str | Path | None = None, n: int = 10,
@@ -84,7 +85,8 @@ def query_files(trajectories: str | Path, preferences: str | Path | None = None,
                      recipe_for(recipe, split=split if recipe == "paper" else None, return_sign=return_sign))
     candidates = candidate_pairs(ids, answered)
     pairs = select_pairs(strategy, data, int(n), np.random.default_rng(seed), candidates=candidates)
-    return QueryResult(pairs, strategy, len(ids), len(answered), len(candidates), time.perf_counter() - t0)
+    return QueryResult(pairs, strategy, len(ids), len(answered), len(candidates), time.perf_counter() - t0,
+                       trajs.empty_note())
 
 
 def pairs_csv(pairs: list[Query]) -> str:
@@ -104,6 +106,8 @@ def query_command(trajectories: str | Path, preferences: str | Path | None = Non
     res = query_files(trajectories, preferences, n, strategy, seed, features, split, return_sign, annotator,
                       recipe)
     text = pairs_csv(res.pairs)
+    if res.note:
+        print(f"note: {res.note}", file=sys.stderr)
     if out is not None:
         if Path(out).suffix.lower() in (".parquet", ".pq"):
             tabular.write_rows({"a": np.array([q.a for q in res.pairs], dtype=np.int64),

@@ -419,9 +419,8 @@ def load_files(
         table = tabular.read_table(trajectories)
         names = list(tree.feature_names)
         with_oracle = ORACLE_COLUMN in table.column_names and ORACLE_COLUMN not in names
-        data = tabular.trajectories_from_table(
-            table, str(trajectories), names + [ORACLE_COLUMN] if with_oracle else names
-        )
+        data = tabular.tree_trajectories(table, str(trajectories), tree, str(tree_path),
+                                         [ORACLE_COLUMN] if with_oracle else [])
         X, traj, t = data.X, data.traj, data.t
         if with_oracle:
             X, oracle = X[:, :-1], X[:, -1]

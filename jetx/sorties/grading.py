@@ -57,17 +57,10 @@ def tree_columns(tree: Any) -> list[int]:
     return [FEATURE_INDEX[n] for n in tree.feature_names]
 
 
-def _used_features(tree: Any) -> set[str]:
-    used = set(tree.used_features())
-    if tree.has_linear_leaves:
-        used |= set(tree.feature_names)
-    return used
-
-
 def grade(tree: Any, sortie: Sortie, episode: int) -> Grade:
     """Score one episode (module docstring)."""
     X = sortie.features[:, tree_columns(tree)]
-    used = _used_features(tree)
+    used = set(tree.input_features())
     for j, name in enumerate(tree.feature_names):
         if name in used and np.isnan(X[:, j]).any():
             raise JetxError(f"the tree uses {name!r}, which {sortie.source} does not give (NaN: "

@@ -104,7 +104,7 @@ def import_sorties(sources: Sequence[str | Path], task: str, ego: str, reference
     unknown = sorted({s.source for s in found if not s.thrust_known})
     if unknown:
         notes.append(f"{', '.join(THRUST_FEATURES)}: NaN (no Throttle property for the ego jet) in "
-                     f"{', '.join(unknown)}; fit with --features without them")
+                     f"{', '.join(unknown)}; jetx fit and query leave them out")
     return ImportResult(found, notes)
 
 

@@ -42,10 +42,18 @@ class PreferencePairs:
 def check_inputs(
     X: Any, traj: Any, a: Any, b: Any, p: Any, feature_names: Sequence[str] | None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str]]:
-    """Validate the arrays of the trajectory-data contract; JetxError naming the first problem."""
+    """Validate the arrays of the trajectory-data contract; JetxError naming the first problem.
+
+    A feature column that is NaN in every row (``thrust`` of recordings without a Throttle) has no
+    value to learn from: it is fitted as a constant, so no split and no slope ever reads it; a NaN
+    among values is an error.
+    """
     X = np.asarray(X, dtype=np.float64)
     if X.ndim != 2 or X.shape[0] == 0 or X.shape[1] == 0:
         raise JetxError(f"features must be a non-empty 2-D array [steps, features], got shape {X.shape}")
+    blank = np.isnan(X).all(axis=0)
+    if blank.any():
+        X = np.where(blank, 0.0, X)
     bad = ~np.isfinite(X)
     if bad.any():
         r, c = np.argwhere(bad)[0]

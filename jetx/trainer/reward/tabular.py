@@ -5,7 +5,11 @@ File formats (see docs/reward-trees.md):
 * **trajectories**: one row per timestep (transition) with columns ``traj`` (integer trajectory id >= 0),
   ``t`` (number ordering the steps of a trajectory) and one numeric column per feature. The features are
   all other numeric columns in file order, or those named with ``--features``. Rows may come in any
-  order; each (traj, t) pair must be unique. Purely textual columns are ignored (and reported).
+  order; each (traj, t) pair must be unique. Purely textual columns are ignored (and reported). A
+  missing value (empty, NA, NaN) is refused in any column a reader uses, except that a feature column
+  with no value at all is left out of the default selection (`TrajectoryTable.empty`, e.g. ``thrust`` of
+  a recording without a Throttle) and a tree's reader (`tree_trajectories`) takes missing values in the
+  columns the tree never reads.
 * **preferences**: one row per comparison with columns ``a``, ``b`` (trajectory ids) and ``p`` (probability
   that a is preferred to b, in [0, 1]; 1 = a better, 0 = b better, 0.5 = tie), optionally ``annotator``.
   The same (a, b, annotator) may appear only once.
@@ -22,7 +26,7 @@ import sys
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Collection, Sequence
 
 import numpy as np
 
@@ -43,6 +47,7 @@ class TrajectoryTable:
         feature_names: the F feature column names.
         ignored: textual columns that were not used.
         source: the file name, for messages.
+        empty: numeric columns with no value at all, left out of the default feature selection.
     """
 
     X: np.ndarray
@@ -51,6 +56,14 @@ class TrajectoryTable:
     feature_names: list[str]
     ignored: list[str] = field(default_factory=list)
     source: str = ""
+    empty: list[str] = field(default_factory=list)
+
+    def empty_note(self) -> str | None:
+        """One line naming the columns left out for having no values (None when there are none)."""
+        if not self.empty:
+            return None
+        return (f"{self.source}: {', '.join(repr(n) for n in self.empty)} "
+                f"{'has' if len(self.empty) == 1 else 'have'} no values (all missing); left out of the features")
 
 
 @dataclass
@@ -124,10 +137,21 @@ def read_table(path: str | Path) -> Any:
         raise JetxError(f"{path}: not a valid CSV file ({where or _one_line(exc)})")
 
 
-def _numeric_column(table: Any, name: str, source: str, integer: bool = False) -> np.ndarray:
-    """A column as float64 (or int64), rejecting missing, non-numeric and (for integer) fractional values."""
+def _missing_rows(table: Any, name: str) -> np.ndarray:
+    """0-based rows of a numeric column whose value is missing (empty, NA or NaN)."""
     import pyarrow as pa
     import pyarrow.compute as pc
+
+    col = table.column(name).combine_chunks()
+    missing = np.asarray(pc.is_null(col, nan_is_null=pa.types.is_floating(col.type)))
+    return np.flatnonzero(missing)
+
+
+def _numeric_column(table: Any, name: str, source: str, integer: bool = False,
+                    missing_ok: bool = False) -> np.ndarray:
+    """A column as float64 (or int64), rejecting non-numeric and (for integer) fractional values, and
+    missing ones unless `missing_ok` (then NaN)."""
+    import pyarrow as pa
 
     col = table.column(name).combine_chunks()
     typ = col.type
@@ -143,11 +167,11 @@ def _numeric_column(table: Any, name: str, source: str, integer: bool = False) -
     if not (pa.types.is_integer(typ) or pa.types.is_floating(typ) or pa.types.is_boolean(typ)
             or pa.types.is_null(typ)):
         raise JetxError(f"{source}: column '{name}' is not numeric (type {typ})")
-    if col.null_count:
-        r = int(np.flatnonzero(np.asarray(pc.is_null(col)))[0]) + 1
-        raise JetxError(f"{source} row {r}, column '{name}': missing value (empty, NA or NaN)")
+    missing = _missing_rows(table, name)
+    if len(missing) and not missing_ok:
+        raise JetxError(f"{source} row {missing[0] + 1}, column '{name}': missing value (empty, NA or NaN)")
     arr = np.asarray(col.to_numpy(zero_copy_only=False), dtype=np.float64)
-    bad = np.flatnonzero(~np.isfinite(arr))
+    bad = np.flatnonzero(np.isinf(arr))
     if len(bad):
         r = int(bad[0])
         raise JetxError(f"{source} row {r + 1}, column '{name}': value {arr[r]} is not finite")
@@ -183,8 +207,10 @@ def load_trajectories(path: str | Path, features: Sequence[str] | None = None) -
     return trajectories_from_table(read_table(path), str(path), features)
 
 
-def trajectories_from_table(table: Any, source: str, features: Sequence[str] | None = None) -> TrajectoryTable:
-    """Validate a pyarrow Table of trajectories read from `source` (see `load_trajectories`)."""
+def trajectories_from_table(table: Any, source: str, features: Sequence[str] | None = None,
+                            missing_ok: Collection[str] = ()) -> TrajectoryTable:
+    """Validate a pyarrow Table of trajectories read from `source` (see `load_trajectories`); the feature
+    columns in `missing_ok` may have missing values (NaN in X)."""
     names = list(table.column_names)
     if len(set(names)) != len(names):
         dup = next(n for n in names if names.count(n) > 1)
@@ -200,6 +226,7 @@ def trajectories_from_table(table: Any, source: str, features: Sequence[str] | N
         raise JetxError(f"{source} row {neg[0] + 1}, column 'traj': id {traj[neg[0]]} is negative")
     t_col = _numeric_column(table, "t", source)
     ignored: list[str] = []
+    empty: list[str] = []
     if features is None:
         feat_names = []
         for n in names:
@@ -207,10 +234,13 @@ def trajectories_from_table(table: Any, source: str, features: Sequence[str] | N
                 continue
             if _is_textual(table, n):
                 ignored.append(n)
+            elif len(_missing_rows(table, n)) == table.num_rows:
+                empty.append(n)
             else:
                 feat_names.append(n)
         if not feat_names:
-            raise JetxError(f"{source}: no numeric feature columns besides 'traj' and 't'")
+            raise JetxError(f"{source}: no numeric feature columns besides 'traj' and 't'"
+                            + (f" with values ({', '.join(empty)} have none)" if empty else ""))
     else:
         feat_names = [str(f).strip() for f in features if str(f).strip()]
         if not feat_names:
@@ -223,7 +253,10 @@ def trajectories_from_table(table: Any, source: str, features: Sequence[str] | N
             raise JetxError("--features names a column twice")
         if "traj" in feat_names or "t" in feat_names:
             raise JetxError("--features cannot include the 'traj' or 't' column")
-    X = np.column_stack([_numeric_column(table, n, source) for n in feat_names])
+        blank = [f for f in feat_names if f not in missing_ok and len(_missing_rows(table, f)) == table.num_rows]
+        if blank:
+            raise JetxError(f"{source}: column '{blank[0]}' has no values (all missing); leave it out of --features")
+    X = np.column_stack([_numeric_column(table, n, source, missing_ok=n in missing_ok) for n in feat_names])
     # sort by (traj, t), keeping file row numbers for messages
     order = np.lexsort((t_col, traj))
     st, tt = traj[order], t_col[order]
@@ -232,7 +265,7 @@ def trajectories_from_table(table: Any, source: str, features: Sequence[str] | N
         r1, r2 = sorted((int(order[dup[0]]) + 1, int(order[dup[0] + 1]) + 1))
         raise JetxError(f"{source} row {r2}: duplicate of row {r1} (traj {st[dup[0]]}, t {tt[dup[0]]:g})")
     t_out = tt.astype(np.int64) if np.all(tt == np.round(tt)) else tt
-    return TrajectoryTable(X[order], st, t_out, feat_names, ignored, source)
+    return TrajectoryTable(X[order], st, t_out, feat_names, ignored, source, empty)
 
 
 def load_preferences(
@@ -391,4 +424,21 @@ def score_file(tree: Any, tree_source: str, trajectories: str | Path, per_step: 
     if missing:
         raise JetxError(f"{trajectories}: no column(s) {', '.join(repr(m) for m in missing)} that the tree "
                         f"{tree_source} uses as features")
-    return score_rows(tree, trajectories_from_table(table, str(trajectories), tree.feature_names), per_step)
+    return score_rows(tree, tree_trajectories(table, str(trajectories), tree, tree_source), per_step)
+
+
+def tree_trajectories(table: Any, source: str, tree: Any, tree_source: str,
+                      extra: Sequence[str] = ()) -> TrajectoryTable:
+    """The trajectories of a table with the tree's feature columns (then `extra`), for scoring with it.
+
+    A column the tree never reads (`RewardTree.input_features`) may have missing values; a missing value
+    in one it reads is a JetxError naming the column, the file and the tree.
+    """
+    reads = set(tree.input_features())
+    for name in tree.feature_names:
+        rows = _missing_rows(table, name) if name in reads and name in table.column_names else ()
+        if len(rows):
+            raise JetxError(f"{source} row {rows[0] + 1}, column '{name}': missing value, and the tree "
+                            f"{tree_source} uses '{name}' ({len(rows)} of {table.num_rows} rows missing)")
+    unread = [n for n in tree.feature_names if n not in reads]
+    return trajectories_from_table(table, source, list(tree.feature_names) + list(extra), missing_ok=unread)

@@ -380,6 +380,18 @@ class RewardTree:
                     seen.append(name)
         return seen
 
+    def input_features(self) -> list[str]:
+        """Names of the features the rewards depend on: those a split uses, then those a linear leaf has a
+        non-zero slope on (first-use order). A value of any other feature column is never read."""
+        seen = self.used_features()
+        lin = self.linear
+        for node in self.preorder():
+            for j in np.flatnonzero((lin.feature[node] >= 0) & (lin.slope[node] != 0)):
+                name = self.feature_names[int(lin.feature[node, j])]
+                if name not in seen:
+                    seen.append(name)
+        return seen
+
     # -- lookup --------------------------------------------------------------------------------------
 
     def _check_width(self, X: Any) -> None:

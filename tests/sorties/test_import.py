@@ -79,8 +79,7 @@ def test_tree_fitted_on_flights_ranks_recordings_alike(chase_flights, tmp_path):
     pairs = [(a, b) for a in range(len(ret)) for b in range(a + 1, len(ret))]
     write_rows({"a": np.array([p[0] for p in pairs]), "b": np.array([p[1] for p in pairs]),
                 "p": np.array([float(ret[a] > ret[b]) for a, b in pairs])}, tmp_path / "prefs.csv")
-    tree, _, _ = fit_files(tmp_path / "flights.csv", tmp_path / "prefs.csv", features=",".join(NO_THRUST),
-                           recipe="paper")
+    tree = fit_files(tmp_path / "flights.csv", tmp_path / "prefs.csv", "paper", features=",".join(NO_THRUST)).tree
     src = tmp_path / "sorties.txt.acmi"
     src.write_text(export(chase_flights, np.random.default_rng(2), same_pilots=True), encoding="utf-8")
     result = import_sorties([src], "chase", "Viper1", "Lead1")

@@ -52,6 +52,9 @@ def test_recording_without_throttle_through_the_toolkit(chase_flights, tmp_path,
     code, _, err = _run_cli(["fit", "--trajectories", str(table), "--preferences", str(prefs), "--out",
                              str(tmp_path / "x.json"), "--features", "dist,thrust"], capsys)
     assert code == 2 and "'thrust' has no values" in err and err.count("\n") == 1
+    code, out, err = _run_cli(["query", "--trajectories", str(table), "--preferences", str(prefs), "--n", "1",
+                               "--recipe", "paper", "--strategy", "disagreement"], capsys)
+    assert code == 0 and out.startswith("a,b,why") and "note: " in err and "'thrust'" in err, err
 
     # a tree over all 30 features (the run's answers fitted: thrust is all NaN there) scores the table,
     # since it never reads thrust; its returns are what grading the recording gives

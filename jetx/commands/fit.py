@@ -39,6 +39,9 @@ def fit_command(
                           return_sign=return_sign)
     result = tabular.fit_files(trajectories, preferences, settings, features, seed, annotator)
     write_text_atomic(out, result.tree.to_json(indent=1))
+    empty = result.trajectories.empty_note()
+    if empty:
+        print(f"note: {empty}", file=sys.stderr)
     for note in result.notes:
         print(f"warning: {note}", file=sys.stderr)
     print(fit_summary(result.tree))

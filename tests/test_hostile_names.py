@@ -26,12 +26,13 @@ from jetx.trainer.flight.features import FEATURE_NAMES
 from jetx.trainer.reward.tree import LinearLeaves, RewardTree
 from viz_runs import chase_tree, make_run
 
-# Feature names (any text a tree JSON or a store may hold) ...
+# Feature names (any text a tree JSON or a store may hold within jetx.limits.check_feature_name: at most
+# MAX_FEATURE_NAME_CHARS characters, no lone surrogates; longer or broken names are refused on load) ...
 HOSTILE_FEATURES = {
     "alt": "<script>alert(1)</script>",
     "dist": "<img src=x onerror=alert(1)>\n```\n<iframe srcdoc=\"<script>parent.alert(2)</script>\"></iframe>",
     "los_error": "\" onmouseover=\"alert(3)\" ' x='\x1b[2J\x1b]0;owned\x07 [a](javascript:alert(4)) %{x} $x$",
-    "closing_speed": "a,b\\N\\G\\\"\r\nleaf 9: forged \ud800 <b>bold</b> " + "L" * 2048,
+    "closing_speed": "a,b\\N\\G\\\"\r\nleaf 9: forged <b>bold</b> " + "L" * 200,
 }
 # ... the config's task, and a run folder name (no '/', which a folder name cannot hold).
 HOSTILE_TASK = "<iframe srcdoc=\"<script>alert(5)</script>\">\n```\n\x1b[31m,\\N"

@@ -108,7 +108,11 @@ def score_command(tree_path: str | Path, trajectories: str | Path, out: str | Pa
     if out is not None:
         tabular.check_table_output(out)
     tree = RewardTree.load(str(tree_path))
-    tabular.write_rows(tabular.score_file(tree, str(tree_path), trajectories, per_step), out)
+    rows = tabular.score_file(tree, str(tree_path), trajectories, per_step)
+    if out is None:
+        sys.stdout.write(tabular.rows_csv(rows))
+    else:
+        tabular.write_rows(rows, out)
 
 
 def _count(n: int, one: str, many: str) -> str:

@@ -206,7 +206,7 @@ def test_live_reconnects_after_a_drop_and_keeps_only_the_graded_jets(chase_fligh
         t.start()
         grader = LiveGrader(tree, "chase", "viper1", "lead1")
         seen = []
-        grades = grade_live(f"127.0.0.1:{srv.getsockname()[1]}", grader, retries=1, retry_delay_s=0.05,
+        grades = grade_live(f"127.0.0.1:{srv.getsockname()[1]}", grader, retries=1, retry_delay_s=0.05, timeout_s=2.0,
                             on_grade=lambda g: seen.append(grader.parser.recording.objects))
         t.join(20.0)
     assert len(served) == 2

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import csv
 import io
-import sys
 import warnings
 from dataclasses import dataclass, field
 from decimal import Decimal
@@ -505,15 +504,13 @@ def rows_csv(columns: dict[str, np.ndarray]) -> str:
     return buf.getvalue()
 
 
-def write_rows(columns: dict[str, np.ndarray], out: str | Path | None) -> None:
-    """Write columns as CSV (stdout when out is None) or, for a .parquet / .pq name, as Parquet.
+def write_rows(columns: dict[str, np.ndarray], out: str | Path) -> None:
+    """Write columns to `out` as CSV or, for a .parquet / .pq name, as Parquet (`rows_csv` gives the CSV
+    text, for a command that prints it).
 
     The file is written atomically (`jetx.fs`): a write that fails leaves any previous file as it was.
     Any other file name is refused (JetxError) rather than written as CSV under a misleading suffix.
     """
-    if out is None:
-        sys.stdout.write(rows_csv(columns))
-        return
     check_table_output(out)
     if Path(out).suffix.lower() in _PARQUET_SUFFIXES:
         import pyarrow as pa

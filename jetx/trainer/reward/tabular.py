@@ -224,15 +224,6 @@ def read_table(path: str | Path, id_columns: Sequence[str] = ("traj",)) -> Any:
     return table
 
 
-def _missing_row(col: Any) -> int | None:
-    """The 1-based row of the first null in a pyarrow column (None if none)."""
-    import pyarrow.compute as pc
-
-    if not col.null_count:
-        return None
-    return int(np.flatnonzero(np.asarray(pc.is_null(col)))[0]) + 1
-
-
 def _missing_rows(table: Any, name: str) -> np.ndarray:
     """0-based rows of a numeric column whose value is missing (empty, NA or NaN)."""
     import pyarrow as pa
@@ -296,9 +287,9 @@ def _id_column(table: Any, name: str, source: str) -> np.ndarray:
     col = table.column(name).combine_chunks()
     typ = col.type
     where = f"{source} row {{}}, column '{name}'"
-    r = _missing_row(col)
-    if r is not None:
-        raise JetxError(f"{where.format(r)}: missing value (empty, NA or NaN)")
+    missing = _missing_rows(table, name)
+    if len(missing):
+        raise JetxError(f"{where.format(missing[0] + 1)}: missing value (empty, NA or NaN)")
     if pa.types.is_string(typ) or pa.types.is_large_string(typ):
         try:
             return np.asarray(pc.cast(col, pa.int64()).to_numpy(zero_copy_only=False), dtype=np.int64)
